@@ -1,0 +1,1 @@
+"""Data: the embedded world, sensor profiles, the sample contract and the shared data module."""

@@ -1,0 +1,126 @@
+"""One LightningDataModule for every planner of the zoo; the data source is chosen by config.
+
+``DrivingDataModule(source=WorldSource(...))`` serves the embedded world (the default);
+the NAVSIM source plugs in through the same :class:`DataSource` interface.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import cv2
+import lightning as L
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from .contract import ContractError, Dims, collate, to_torch, validate
+from .world.config import WorldConfig, split_identity
+from .world.generator import EmbeddedWorld
+
+
+class DataSource(abc.ABC):
+    """Where samples come from. Implementations return contract-shaped samples."""
+
+    @abc.abstractmethod
+    def dataset(self, split: str) -> Dataset: ...
+
+    @abc.abstractmethod
+    def identity(self, split: str) -> str:
+        """A hash identifying exactly which samples ``split`` holds (caches record it)."""
+
+
+class WorldDataset(Dataset):
+    """Samples of one split of the embedded world, validated against the contract."""
+
+    def __init__(self, config: WorldConfig, profile: str, split: str):
+        self.world = EmbeddedWorld(config, profile)
+        self.split = split
+        self.evaluation = split != "train"
+        p = self.world.profile
+        self.dims = Dims(H=p.bev_height, W=p.bev_width, NH=len(config.future_bev_horizons), K=config.k_gt,
+                         A=config.max_agents)
+        self._len = config.size(split)
+
+    def __len__(self) -> int:
+        return self._len
+
+    def __getitem__(self, index: int) -> dict:
+        if not 0 <= index < self._len:
+            raise IndexError(f"index {index} out of range for split {self.split!r} of size {self._len}")
+        sample = self.world.sample(self.split, int(index))
+        try:
+            validate(sample, self.dims, evaluation=self.evaluation)
+        except ContractError as err:
+            raise ContractError(f"sample {self.split}[{index}] ({sample['meta'].get('token')}): {err}") from None
+        return to_torch(sample)
+
+
+class WorldSource(DataSource):
+    """The embedded procedural world (docs/world.md)."""
+
+    def __init__(self, world: WorldConfig | None = None, profile: str = "default"):
+        self.world = world or WorldConfig()
+        EmbeddedWorld(self.world, profile)  # fail fast on a bad profile
+        self.profile = profile
+
+    def dataset(self, split: str) -> WorldDataset:
+        return WorldDataset(self.world, self.profile, split)
+
+    def identity(self, split: str) -> str:
+        return split_identity(self.world, split, self.profile)
+
+
+def _worker_init(_: int) -> None:
+    # samples do not depend on worker seeds; keep each worker on one thread
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+
+
+class DrivingDataModule(L.LightningDataModule):
+    """Batches of contract samples for fit / validate / test / predict.
+
+    Sample i of a split never depends on the worker count; the training order is a
+    permutation drawn from ``seed`` (and the epoch), so a run is reproducible.
+    """
+
+    def __init__(self, source: DataSource | None = None, batch_size: int = 16, num_workers: int = 0,
+                 pin_memory: bool | None = None, seed: int = 0, train_split: str = "train",
+                 val_split: str = "val", test_split: str = "test"):
+        super().__init__()
+        if batch_size < 1:
+            raise ValueError(f"batch_size={batch_size}: expected >= 1")
+        if num_workers < 0:
+            raise ValueError(f"num_workers={num_workers}: expected >= 0")
+        self.source = source or WorldSource()
+        self.batch_size = batch_size
+        self.num_workers = num_workers
+        self.pin_memory = torch.cuda.is_available() if pin_memory is None else pin_memory
+        self.seed = seed
+        self.splits = {"train": train_split, "val": val_split, "test": test_split}
+        self._datasets: dict[str, Dataset] = {}
+
+    def dataset(self, stage: str) -> Dataset:
+        split = self.splits[stage]
+        if split not in self._datasets:
+            self._datasets[split] = self.source.dataset(split)
+        return self._datasets[split]
+
+    def _loader(self, stage: str, shuffle: bool) -> DataLoader:
+        generator = torch.Generator().manual_seed(self.seed) if shuffle else None
+        return DataLoader(
+            self.dataset(stage), batch_size=self.batch_size, shuffle=shuffle, generator=generator,
+            num_workers=self.num_workers, pin_memory=self.pin_memory, collate_fn=collate,
+            worker_init_fn=_worker_init, persistent_workers=self.num_workers > 0, drop_last=False,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False)
+
+    def predict_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False)

@@ -1,0 +1,179 @@
+"""Configuration of the embedded driving world.
+
+Every value that shapes a sample lives here, so that a split's identity (see
+:func:`split_identity`) is a hash of this object. Invalid values fail at
+construction with a message naming the field and its allowed range.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field, fields
+
+WORLD_VERSION = "1"
+
+SPLITS = ("train", "val", "test", "ood")
+SCENARIO_TYPES = (
+    "intersection_turn",
+    "lane_change",
+    "stop_and_go",
+    "red_light",
+    "pedestrian_crossing",
+    "overtake_static",
+    "curve",
+    "cruise",
+)
+MAP_FAMILIES = ("straight", "curve", "intersection4", "intersection_t")
+
+DEFAULT_SCENARIO_WEIGHTS = {
+    "intersection_turn": 0.18,
+    "lane_change": 0.13,
+    "stop_and_go": 0.14,
+    "red_light": 0.13,
+    "pedestrian_crossing": 0.11,
+    "overtake_static": 0.10,
+    "curve": 0.11,
+    "cruise": 0.10,
+}
+
+
+def _range(name: str, value: tuple[float, float], lo: float, hi: float) -> None:
+    if len(value) != 2 or not (lo <= value[0] <= value[1] <= hi):
+        raise ValueError(f"{name}={value!r}: expected (low, high) with {lo} <= low <= high <= {hi}")
+
+
+@dataclass(frozen=True)
+class WorldStats:
+    """Statistics maps, traffic and drivers are drawn from (uniform ranges unless noted).
+
+    The ``ood`` split uses :data:`OOD_STATS`; the differences are the documented
+    distribution shift (docs/world.md).
+    """
+
+    speed_limit: tuple[float, float] = (8.0, 15.0)  # m/s
+    lane_width: tuple[float, float] = (3.3, 3.8)  # m
+    lanes_per_direction: tuple[float, float, float, float] = (0.30, 0.35, 0.25, 0.10)  # P(1..4 lanes)
+    curve_radius: tuple[float, float] = (40.0, 160.0)  # m
+    vehicle_density: tuple[float, float] = (0.6, 2.0)  # vehicles per 100 m of lane
+    pedestrians: tuple[float, float] = (2.0, 8.0)  # walking pedestrians per scene
+    aggressiveness: tuple[float, float] = (0.0, 1.0)  # hidden driver trait
+    desired_speed_factor: tuple[float, float] = (0.8, 1.1)  # times the speed limit
+    parked_probability: float = 0.4  # a road side has a parking lane with parked cars
+
+    def validate(self, prefix: str) -> None:
+        _range(f"{prefix}.speed_limit", self.speed_limit, 2.0, 30.0)
+        _range(f"{prefix}.lane_width", self.lane_width, 2.9, 4.5)
+        _range(f"{prefix}.curve_radius", self.curve_radius, 20.0, 2000.0)
+        _range(f"{prefix}.vehicle_density", self.vehicle_density, 0.0, 8.0)
+        _range(f"{prefix}.pedestrians", self.pedestrians, 0.0, 50.0)
+        _range(f"{prefix}.aggressiveness", self.aggressiveness, 0.0, 1.0)
+        _range(f"{prefix}.desired_speed_factor", self.desired_speed_factor, 0.3, 1.5)
+        w = self.lanes_per_direction
+        if len(w) != 4 or min(w) < 0 or sum(w) <= 0:
+            raise ValueError(
+                f"{prefix}.lanes_per_direction={w!r}: expected 4 non-negative weights for 1..4 lanes "
+                "(impossible lane counts are not allowed), not all zero"
+            )
+        if not 0.0 <= self.parked_probability <= 1.0:
+            raise ValueError(f"{prefix}.parked_probability={self.parked_probability}: expected 0 <= p <= 1")
+
+
+OOD_STATS = WorldStats(
+    speed_limit=(12.0, 19.0),
+    lane_width=(3.0, 3.4),
+    lanes_per_direction=(0.10, 0.25, 0.35, 0.30),
+    curve_radius=(28.0, 70.0),
+    vehicle_density=(1.8, 3.5),
+    pedestrians=(6.0, 16.0),
+    aggressiveness=(0.4, 1.0),
+    desired_speed_factor=(0.85, 1.2),
+    parked_probability=0.7,
+)
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The embedded world: seed, split sizes, scenario mix and statistics."""
+
+    seed: int = 0
+    train_size: int = 20000
+    val_size: int = 2000
+    test_size: int = 2000
+    ood_size: int = 2000
+    scenario_weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_SCENARIO_WEIGHTS))
+    k_gt: int = 6
+    future_bev_horizons: tuple[float, ...] = (2.0, 4.0)
+    max_agents: int = 64
+    stats: WorldStats = field(default_factory=WorldStats)
+    ood_stats: WorldStats = field(default_factory=lambda: OOD_STATS)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.stats, WorldStats):  # from YAML / jsonargparse as a dict
+            object.__setattr__(self, "stats", WorldStats(**dict(self.stats)))
+        if not isinstance(self.ood_stats, WorldStats):
+            object.__setattr__(self, "ood_stats", WorldStats(**dict(self.ood_stats)))
+        object.__setattr__(self, "future_bev_horizons", tuple(float(h) for h in self.future_bev_horizons))
+        if not 0 <= self.seed < 2**63:
+            raise ValueError(f"seed={self.seed}: expected 0 <= seed < 2**63")
+        for split in SPLITS:
+            size = getattr(self, f"{split}_size")
+            if not isinstance(size, int) or not 0 <= size <= 10_000_000:
+                raise ValueError(f"{split}_size={size!r}: expected an integer in [0, 10000000]")
+        unknown = sorted(set(self.scenario_weights) - set(SCENARIO_TYPES))
+        if unknown:
+            raise ValueError(
+                f"scenario_weights: unknown scenario type {unknown[0]!r}; allowed: {', '.join(SCENARIO_TYPES)}"
+            )
+        if any(w < 0 for w in self.scenario_weights.values()) or sum(self.scenario_weights.values()) <= 0:
+            raise ValueError("scenario_weights: expected non-negative weights with a positive sum")
+        if not 1 <= self.k_gt <= 32:
+            raise ValueError(f"k_gt={self.k_gt}: expected 1 <= k_gt <= 32")
+        if not self.future_bev_horizons or any(not 0 < h <= 5.0 or (h * 2) % 1 for h in self.future_bev_horizons):
+            raise ValueError(
+                f"future_bev_horizons={self.future_bev_horizons}: expected multiples of 0.5 s in (0, 5]"
+            )
+        if not 8 <= self.max_agents <= 512:
+            raise ValueError(f"max_agents={self.max_agents}: expected 8 <= max_agents <= 512")
+        self.stats.validate("stats")
+        self.ood_stats.validate("ood_stats")
+
+    def size(self, split: str) -> int:
+        check_split(split)
+        return getattr(self, f"{split}_size")
+
+    def stats_for(self, split: str) -> WorldStats:
+        check_split(split)
+        return self.ood_stats if split == "ood" else self.stats
+
+    def to_dict(self) -> dict:
+        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+
+
+def _plain(value):
+    if isinstance(value, WorldStats):
+        return {k: _plain(v) for k, v in asdict(value).items()}
+    if isinstance(value, tuple):
+        return list(value)
+    if isinstance(value, dict):
+        return {k: value[k] for k in sorted(value)}
+    return value
+
+
+def check_split(split: str) -> None:
+    if split not in SPLITS:
+        raise ValueError(f"split={split!r}: expected one of {', '.join(SPLITS)}")
+
+
+def split_identity(config: WorldConfig, split: str, profile: str) -> str:
+    """A hash of (world version, world config, sensor profile, split, split size).
+
+    Caches and anchor files record it and refuse data whose identity differs.
+    """
+    check_split(split)
+    payload = json.dumps(
+        {"world_version": WORLD_VERSION, "config": config.to_dict(), "profile": profile,
+         "split": split, "size": config.size(split)},
+        sort_keys=True,
+    )
+    return hashlib.sha256(payload.encode()).hexdigest()[:16]

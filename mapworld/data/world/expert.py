@@ -1,0 +1,117 @@
+"""The expert ego: driving command, kinematic state, and alternative futures for one past.
+
+:func:`alternative_futures` is the world's multi-modal ground truth: it re-draws only
+the ego's hidden parameters for the future (aggressiveness and the IDM parameters it
+drives, gap acceptance, amber behaviour, the timing and duration of a lane change
+that has not started, whether to make a discretionary lane change at all) and
+re-simulates the ego from its exact state at t = 0. The past is never re-drawn, so
+every alternative shares the observed history bit for bit. Other agents replay the
+logged rollout: they do not react to the re-drawn ego within the 4 s horizon.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import replace
+
+import numpy as np
+
+from .geometry import cumulative_length, to_local
+from .maps import RoadMap
+from .scenarios import EGO_CENTER_SHIFT, EgoIntent, Plan, draw_driver, ego_vehicle
+from .traffic import DT, K_NOW, Rollout, Simulator, build_path
+
+WHEEL_BASE = 3.089  # Pacifica (NAVSIM's get_pacifica_parameters)
+COMMAND_LOOKAHEAD = 20.0  # m, NAVSIM helpers/driving_command.py
+COMMAND_LATERAL = 2.0  # m
+COMMANDS = ("left", "forward", "right", "unknown")
+
+
+def route_centerline(m: RoadMap, plan: Plan, ego_s: float) -> np.ndarray:
+    """Global centerline (P, 2) of the route leg the ego is on at path coordinate ``ego_s``."""
+    path = plan.scene.vehicles[0].path
+    pts, _ = path.leg_centerline(m, path.leg_at(ego_s))
+    return pts
+
+
+def driving_command(centerline: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """NAVSIM's command: one-hot (left, forward, right, unknown) from the route 20 m ahead.
+
+    The ego projects onto the route centerline; the point 20 m further along it, in the
+    ego frame, is 'left' if its lateral offset is >= +2 m, 'right' if <= -2 m, else 'forward'.
+    """
+    out = np.zeros(4, dtype=np.float32)
+    if centerline is None or len(centerline) < 2:
+        out[3] = 1
+        return out
+    cum = cumulative_length(centerline)
+    i = int(np.argmin(np.sum((centerline - pose[:2]) ** 2, axis=1)))
+    target_s = min(cum[i] + COMMAND_LOOKAHEAD, cum[-1])
+    target = np.array([np.interp(target_s, cum, centerline[:, 0]), np.interp(target_s, cum, centerline[:, 1])])
+    lateral = to_local(target, pose)[1]
+    out[0 if lateral >= COMMAND_LATERAL else 2 if lateral <= -COMMAND_LATERAL else 1] = 1
+    return out
+
+
+def ego_state(poses: np.ndarray, speed: np.ndarray, accel: np.ndarray, k: int) -> np.ndarray:
+    """NAVSIM ``StateIndex`` vector (11,) at step ``k`` in the ego's own frame at k.
+
+    (x, y, heading, vx, vy, ax, ay, steering angle, steering rate, yaw rate, yaw acceleration);
+    the rear axle moves along its heading, so vy = 0 and ay = v * yaw rate.
+    """
+    h = np.unwrap(poses[:, 2])
+    yaw_rate = np.gradient(h, DT)
+    yaw_acc = np.gradient(yaw_rate, DT)
+    curvature = yaw_rate / np.maximum(speed, 0.5)
+    steer = np.arctan(WHEEL_BASE * curvature)
+    steer_rate = np.gradient(steer, DT)
+    return np.array([0.0, 0.0, 0.0, speed[k], 0.0, accel[k], speed[k] * yaw_rate[k], steer[k], steer_rate[k],
+                     yaw_rate[k], yaw_acc[k]], dtype=np.float32)
+
+
+def ego_centre(poses: np.ndarray) -> np.ndarray:
+    return poses[..., :2] + EGO_CENTER_SHIFT * np.stack([np.cos(poses[..., 2]), np.sin(poses[..., 2])], -1)
+
+
+def redraw_intent(rng: np.random.Generator, plan: Plan, stats, s_now: float, v_now: float) -> EgoIntent:
+    """Hidden parameters for the future: new trait, and a lane change retimed if not yet begun."""
+    intent = plan.intent
+    alpha = float(rng.uniform(*stats.aggressiveness))
+    legs, changes = [list(leg) for leg in intent.legs], list(intent.changes)
+    if changes and changes[0][0] > s_now + 3.0:
+        if intent.change_optional and rng.random() < 0.3:
+            legs, changes = legs[:1], []
+        else:
+            length = max(v_now, 5.0) * float(rng.uniform(2.8, 5.0))
+            lo = s_now + 3.0  # keeps the path up to the present identical (see build_path)
+            hi = min(s_now + max(v_now, 3.0) * 2.5, intent.change_deadline - length)
+            if hi >= lo:
+                changes = [(float(rng.uniform(lo, hi)), length)]
+    return replace(intent, legs=legs, changes=changes, alpha=alpha)
+
+
+def alternative_futures(rng: np.random.Generator, plan: Plan, sim: Simulator, log: Rollout, stats,
+                        count: int, is_valid) -> list[np.ndarray]:
+    """Up to ``count`` alternative ego pose sequences (T, 3) sharing the logged past.
+
+    ``is_valid(poses)`` applies the same collision / drivable-area / comfort checks as the
+    logged expert; at most ``4 * count`` candidates are simulated.
+    """
+    s_now, v_now = float(log.s[0, K_NOW]), float(log.v[0, K_NOW])
+    m = plan.scene.roadmap
+    out = []
+    for _ in range(4 * count):
+        if len(out) == count:
+            break
+        intent = redraw_intent(rng, plan, stats, s_now, v_now)
+        driver, _ = draw_driver(rng, stats, intent.speed_limit, ego=True, alpha=intent.alpha)
+        old = plan.scene.vehicles[0]
+        path = old.path if intent.changes == plan.intent.changes else build_path(m, intent.legs, intent.changes)
+        scene = copy.copy(plan.scene)
+        scene.vehicles = [ego_vehicle(path, old.s0, old.v0, driver)] + plan.scene.vehicles[1:]
+        alt_sim = Simulator(scene)
+        roll = alt_sim.run(log=log, start=K_NOW)
+        poses = alt_sim.vehicle_poses(roll.s[:1])[0]
+        if is_valid(poses, roll):
+            out.append((poses, roll))
+    return out

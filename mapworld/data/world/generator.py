@@ -1,0 +1,342 @@
+"""Sample assembly: scenario -> simulation -> checks -> NAVSIM-shaped features, targets and scene.
+
+``EmbeddedWorld(config, profile).sample(split, index)`` is a pure function of
+(world seed, split, index): every random draw comes from a generator seeded with
+``(seed, split code, index, attempt)``. A drawn scene whose logged expert fails the
+validity checks (box overlap, corners off the drivable area, NAVSIM comfort) is
+discarded and redrawn with the next attempt number, so no sample is silently bad.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..profiles import SensorProfile, get_profile
+from . import checks, expert, raster
+from .config import SCENARIO_TYPES, SPLITS, WORLD_VERSION, WorldConfig, check_split
+from .geometry import poses_to_local, to_local, wrap_angle
+from .maps import STATIC_CLASSES
+from .scenarios import EGO_CENTER_SHIFT, Plan, build
+from .traffic import DT, K_NOW, N_STEPS, Rollout, Simulator, step_index
+
+NUM_HISTORY = 4  # frames at 2 Hz: t = -1.5, -1.0, -0.5, 0
+NUM_TRAJECTORY = 8  # poses at 0.5 ... 4.0 s
+NUM_FUTURE_FRAMES = 10  # NAVSIM scenes hold 10 future frames (5 s)
+FRAME_STEPS = 5  # 2 Hz frames in 10 Hz steps
+MAX_ATTEMPTS = 40
+NUM_TARGET_AGENTS = 30
+AGENT_RANGE = 32.0  # NAVSIM TransFuser: vehicles within +-32 m
+HORIZON_STEPS = 51  # scene arrays at 10 Hz over 0 .. 5 s
+PAST_STEPS = 16  # ego past at 10 Hz: -1.5 .. 0 s
+MAX_LIGHTS = 8
+ROUTE_POINTS = 200  # route centerline at 1 m, from 20 m behind the ego
+SCENE_GRID = raster.Grid(x0=-24.0, y0=-56.0, height=512, width=448, res=0.25)
+
+# agent classes in scene arrays (0 = padding), NAVSIM's annotation names
+AGENT_CLASSES = ("none", "vehicle", "pedestrian", "bicycle") + STATIC_CLASSES
+_SPLIT_CODE = {s: i + 1 for i, s in enumerate(SPLITS)}
+CHECK_FROM = step_index(-2.0)  # checks cover the earliest observation (prev history) ...
+CHECK_TO = N_STEPS - 1  # ... to 5 s
+COMFORT_FROM, COMFORT_TO = step_index(-1.5), step_index(4.0)  # as NAVSIM history comfort
+
+
+def sample_token(seed: int, split: str, index: int) -> str:
+    return hashlib.sha1(f"mapworld-{WORLD_VERSION}:{seed}:{split}:{index}".encode()).hexdigest()[:16]
+
+
+@dataclass
+class Agents:
+    """All non-ego objects over the simulated window, global frame."""
+
+    boxes: np.ndarray  # (T, A, 5) x, y, heading, length, width (box centres)
+    cls: np.ndarray  # (A,) index into AGENT_CLASSES
+    valid: np.ndarray  # (T, A)
+    speed: np.ndarray  # (T, A)
+
+
+def collect_agents(plan: Plan, sim: Simulator, roll: Rollout) -> Agents:
+    veh = plan.scene.vehicles[1:]
+    T = N_STEPS
+    vp = sim.vehicle_poses(roll.s[1:], first=1) if veh else np.zeros((0, T, 3))
+    dims = np.array([[v.length, v.width] for v in veh]).reshape(-1, 2)
+    v_boxes = np.concatenate([vp, np.broadcast_to(dims[:, None], (len(veh), T, 2))], -1)
+    v_valid = roll.s[1:] <= (sim.path_end[1:, None] - 1.0)
+    peds = plan.scene.pedestrians
+    pp = sim.pedestrian_poses(roll.ped_s) if peds else np.zeros((0, T, 3))
+    p_boxes = np.concatenate([pp, np.full((len(peds), T, 2), 0.7)], -1)
+    st = plan.scene.roadmap.statics
+    s_boxes = np.broadcast_to(st[:, None, :5], (len(st), T, 5))
+    s_cls = np.where(st[:, 5] < 0, 1, st[:, 5] + 4).astype(np.int64)
+    boxes = np.concatenate([v_boxes, p_boxes, s_boxes], 0).transpose(1, 0, 2)
+    cls = np.concatenate([np.ones(len(veh), np.int64), np.full(len(peds), 2, np.int64), s_cls])
+    valid = np.concatenate([v_valid, np.ones((len(peds), T), bool), np.ones((len(st), T), bool)], 0).T
+    speed = np.concatenate([roll.v[1:], roll.ped_v, np.zeros((len(st), T))], 0).T
+    return Agents(boxes=np.ascontiguousarray(boxes), cls=cls, valid=np.ascontiguousarray(valid),
+                  speed=np.ascontiguousarray(speed))
+
+
+class EmbeddedWorld:
+    """The procedural driving world; see docs/world.md."""
+
+    def __init__(self, config: WorldConfig | None = None, profile: str | SensorProfile = "default"):
+        self.config = config or WorldConfig()
+        self.profile = get_profile(profile) if isinstance(profile, str) else profile
+        w = self.config.scenario_weights
+        self._types = [t for t in SCENARIO_TYPES if w.get(t, 0) > 0]
+        p = np.array([w[t] for t in self._types], float)
+        self._p = p / p.sum()
+
+    # -- drawing and validating a scene -------------------------------------------------------
+    def rng(self, split: str, index: int, attempt: int, stream: int = 0) -> np.random.Generator:
+        return np.random.default_rng([self.config.seed, _SPLIT_CODE[split], index, attempt, stream])
+
+    def draw(self, split: str, index: int):
+        """The first valid (plan, simulator, rollout, agents, ego poses) for this sample."""
+        stats = self.config.stats_for(split)
+        for attempt in range(MAX_ATTEMPTS):
+            rng = self.rng(split, index, attempt)
+            scenario = self._types[int(rng.choice(len(self._types), p=self._p))]
+            plan = build(scenario, rng, stats)
+            sim = Simulator(plan.scene)
+            roll = sim.run()
+            ego = sim.vehicle_poses(roll.s[:1])[0]
+            agents = collect_agents(plan, sim, roll)
+            if self.expert_is_valid(plan, ego, agents):
+                return plan, sim, roll, agents, ego, attempt
+        raise RuntimeError(f"world: no valid scene for split={split!r} index={index} in {MAX_ATTEMPTS} attempts")
+
+    @staticmethod
+    def expert_is_valid(plan: Plan, ego: np.ndarray, agents: Agents, start: int = CHECK_FROM) -> bool:
+        window = slice(start, CHECK_TO + 1)
+        if checks.collides(ego[window], agents.boxes[window], agents.valid[window]):
+            return False
+        if checks.off_drivable(ego[window], plan.scene.roadmap.drivable):
+            return False
+        return checks.comfortable(ego[COMFORT_FROM:COMFORT_TO + 1], DT)
+
+    # -- the sample ---------------------------------------------------------------------------
+    def sample(self, split: str, index: int) -> dict:
+        check_split(split)
+        size = self.config.size(split)
+        if not 0 <= index < size:
+            raise IndexError(f"index {index} out of range for split {split!r} of size {size}")
+        plan, sim, roll, agents, ego, _ = self.draw(split, index)
+        evaluation = split != "train"
+        m = plan.scene.roadmap
+        origin = ego[K_NOW]
+        speed, accel = roll.v[0], roll.a[0]
+
+        def status(k: int) -> np.ndarray:
+            line = expert.route_centerline(m, plan, float(roll.s[0, k]))
+            cmd = expert.driving_command(line, ego[k])
+            h = np.unwrap(ego[:, 2])
+            yaw_rate = np.gradient(h, DT)[k]
+            return np.concatenate([cmd, [speed[k], 0.0, accel[k], speed[k] * yaw_rate]]).astype(np.float32)
+
+        def history(k: int) -> np.ndarray:
+            ks = [k - FRAME_STEPS * (NUM_HISTORY - 1 - i) for i in range(NUM_HISTORY)]
+            return poses_to_local(ego[ks], ego[k]).astype(np.float32)
+
+        future_k = [K_NOW + FRAME_STEPS * (i + 1) for i in range(NUM_TRAJECTORY)]
+        bev_map = self.bev_map_layers(plan, origin)
+        features = {"ego_status": status(K_NOW), "history": history(K_NOW)}
+        targets = {
+            "trajectory": poses_to_local(ego[future_k], origin).astype(np.float32),
+            **self.agent_targets(agents, K_NOW, origin),
+            "bev_semantic": self.bev_semantic(bev_map, agents, K_NOW, origin),
+            "future_bev_semantic": np.stack([
+                self.bev_semantic(bev_map, agents, K_NOW + int(round(h / DT)), origin)
+                for h in self.config.future_bev_horizons]),
+        }
+        scene = self.scene_context(plan, sim, roll, agents, ego, origin)
+        if evaluation:
+            k_prev = K_NOW - FRAME_STEPS
+            features["prev"] = {
+                "ego_status": status(k_prev),
+                "history": history(k_prev),
+                "pose": poses_to_local(ego[k_prev], origin).astype(np.float32),
+                "ego_state": expert.ego_state(ego, speed, accel, k_prev),
+            }
+            alts = self.alternatives(split, index, plan, sim, roll, agents, ego)
+            targets["alt_trajectories"] = np.stack(
+                [poses_to_local(a[future_k], origin) for a in alts]).astype(np.float32)
+            scene["alt_futures"] = np.stack(
+                [poses_to_local(a[K_NOW:K_NOW + HORIZON_STEPS], origin) for a in alts]).astype(np.float32)
+        meta = {"token": sample_token(self.config.seed, split, index), "scenario_type": plan.scenario_type,
+                "split": split}
+        return {"features": features, "targets": targets, "scene": scene, "meta": meta}
+
+    def alternatives(self, split, index, plan, sim, roll, agents, ego) -> list[np.ndarray]:
+        """``k_gt`` alternative expert pose sequences (T, 3) over the whole window.
+
+        Their steps up to t = 0 are the re-simulated ego's own and equal the logged past
+        bit for bit (tests check it). Short of ``k_gt`` valid draws, the valid ones repeat
+        in order; with none, the logged future stands in.
+        """
+        rng = self.rng(split, index, 0, stream=1)
+        stats = self.config.stats_for(split)
+
+        def valid(poses, _roll):
+            return self.expert_is_valid(plan, poses, agents, start=K_NOW)
+
+        found = expert.alternative_futures(rng, plan, sim, roll, stats, self.config.k_gt, valid)
+        futures = [p for p, _ in found] or [ego]
+        return [futures[i % len(futures)] for i in range(self.config.k_gt)]
+
+    # -- targets ------------------------------------------------------------------------------
+    @staticmethod
+    def agent_targets(agents: Agents, k: int, origin: np.ndarray) -> dict:
+        """NAVSIM TransFuser ``agent_states`` (30, 5) and ``agent_labels`` (30,): nearest vehicles in +-32 m."""
+        b = agents.boxes[k]
+        sel = (agents.cls == 1) & agents.valid[k]
+        local = np.concatenate([to_local(b[:, :2], origin), wrap_angle(b[:, 2:3] - origin[2]), b[:, 3:5]], -1)
+        sel &= (np.abs(local[:, 0]) <= AGENT_RANGE) & (np.abs(local[:, 1]) <= AGENT_RANGE)
+        local = local[sel]
+        order = np.argsort(np.hypot(local[:, 0], local[:, 1]), kind="stable")[:NUM_TARGET_AGENTS]
+        states = np.zeros((NUM_TARGET_AGENTS, 5), np.float32)
+        labels = np.zeros(NUM_TARGET_AGENTS, bool)
+        states[: len(order)] = local[order]
+        labels[: len(order)] = True
+        return {"agent_states": states, "agent_labels": labels}
+
+    def _bev_grid(self) -> raster.Grid:
+        p = self.profile
+        x0, _, y0, _ = p.bev_extent
+        return raster.Grid(x0=x0, y0=y0, height=p.bev_height, width=p.bev_width, res=p.bev_resolution)
+
+    def bev_map_layers(self, plan: Plan, origin: np.ndarray) -> np.ndarray:
+        """Classes 1-3 of NAVSIM's BEV map (road, walkways, centerline): the static part."""
+        grid, p = self._bev_grid(), self.profile
+        canvas = np.zeros((p.bev_height, p.bev_width), np.uint8)
+        rings = _map_rings(plan.scene.roadmap)
+        raster.fill(canvas, grid, rings["road"], origin, 1)
+        raster.fill(canvas, grid, rings["walkways"], origin, 2)
+        thickness = max(int(round(0.5 / p.bev_resolution)), 1)  # 2 px at 0.25 m, as NAVSIM
+        raster.polylines(canvas, grid, rings["centerlines"], origin, 3, thickness)
+        return canvas
+
+    def bev_semantic(self, map_layers: np.ndarray, agents: Agents, k: int, origin: np.ndarray) -> np.ndarray:
+        """NAVSIM's 7-class BEV map at step ``k``, painted in class order (later classes overwrite)."""
+        canvas = map_layers.copy()
+        grid = self._bev_grid()
+        boxes = _local_boxes(agents, k, origin)
+        for label, classes in ((4, range(4, len(AGENT_CLASSES))), (5, (1,)), (6, (2,))):
+            sel = np.isin(agents.cls, list(classes)) & agents.valid[k]
+            raster.fill_boxes(canvas, grid, boxes[sel], label)
+        return canvas.astype(np.int64)
+
+    def scene_context(self, plan: Plan, sim: Simulator, roll: Rollout, agents: Agents, ego: np.ndarray,
+                      origin: np.ndarray) -> dict:
+        """Fixed-size scoring context (docs/contract.md, group ``scene``), independent of the profile."""
+        m = plan.scene.roadmap
+        g = SCENE_GRID
+        rings = _map_rings(m)
+        drivable = np.zeros((g.height, g.width), np.uint8)
+        raster.fill(drivable, g, rings["drivable"], origin, 1)
+        intersection = np.zeros_like(drivable)
+        raster.fill(intersection, g, rings["intersections"], origin, 1)
+        lane_id = np.zeros((g.height, g.width), np.int32)
+        for lane, ring in zip(rings["lane_ids"], rings["lanes"], strict=True):
+            raster.fill(lane_id, g, [ring], origin, lane + 1)
+        # oncoming: lanes running against the route on the roads the route uses
+        path = plan.scene.vehicles[0].path
+        route_roads = {m.lanes[lane].road for leg in path.legs for lane in leg}
+        opposite = {m.opposite_road[r] for r in route_roads if r in m.opposite_road} - route_roads
+        oncoming = np.zeros_like(drivable)
+        raster.fill(oncoming, g, [r for lane, r in zip(rings["lane_ids"], rings["lanes"], strict=True)
+                                  if m.lanes[lane].road in opposite], origin, 1)
+        # traffic lights on the route's connectors (NAVSIM scores only on-route red lights)
+        light_id = np.zeros_like(drivable)
+        route_conn_roads = {m.lanes[lane].road for leg in path.legs for lane in leg if m.lanes[lane].is_connector}
+        for ln, poly in zip(m.lanes, m.lane_polygons, strict=True):
+            if ln.is_connector and ln.light and ln.road in route_conn_roads:
+                raster.fill(light_id, g, raster.polygon_rings([poly]), origin, ln.light)
+        light_red = np.zeros((MAX_LIGHTS, HORIZON_STEPS), bool)
+        states = plan.scene.light_states[:, K_NOW:K_NOW + HORIZON_STEPS]
+        n = min(states.shape[0] - 1, MAX_LIGHTS)
+        light_red[:n] = states[1:n + 1] == 2
+        # route centerline from 20 m behind the ego
+        line = expert.route_centerline(m, plan, float(roll.s[0, K_NOW]))
+        route, route_valid = _route_points(line, origin)
+        # agents: the max_agents nearest at t = 0
+        A = self.config.max_agents
+        boxes = _local_boxes(agents, slice(K_NOW, K_NOW + HORIZON_STEPS), origin)  # (51, N, 5)
+        dist = np.hypot(*boxes[0, :, :2].T) if boxes.shape[1] else np.zeros(0)
+        dist = np.where(agents.valid[K_NOW], dist, dist + 1e3)
+        order = np.argsort(dist, kind="stable")[:A]
+        n_a = len(order)
+        out_boxes = np.zeros((HORIZON_STEPS, A, 5), np.float32)
+        out_boxes[:, :n_a] = boxes[:, order]
+        out_valid = np.zeros((HORIZON_STEPS, A), bool)
+        out_valid[:, :n_a] = agents.valid[K_NOW:K_NOW + HORIZON_STEPS][:, order]
+        out_moving = np.zeros((HORIZON_STEPS, A), bool)
+        out_moving[:, :n_a] = agents.speed[K_NOW:K_NOW + HORIZON_STEPS][:, order] > 0.05
+        out_moving &= out_valid
+        out_cls = np.zeros(A, np.int64)
+        out_cls[:n_a] = agents.cls[order]
+        return {
+            "drivable": drivable.astype(bool),
+            "lane_id": lane_id.astype(np.int16),
+            "intersection": intersection.astype(bool),
+            "oncoming": oncoming.astype(bool),
+            "light_id": light_id,
+            "light_red": light_red,
+            "route": route,
+            "route_valid": route_valid,
+            "agent_boxes": out_boxes,
+            "agent_class": out_cls,
+            "agent_valid": out_valid,
+            "agent_moving": out_moving,
+            "ego_state": expert.ego_state(ego, roll.v[0], roll.a[0], K_NOW),
+            "ego_past": poses_to_local(ego[K_NOW - PAST_STEPS + 1:K_NOW + 1], origin).astype(np.float32),
+            "expert_future": poses_to_local(ego[K_NOW:K_NOW + HORIZON_STEPS], origin).astype(np.float32),
+        }
+
+
+def _local_boxes(agents: Agents, k, origin: np.ndarray) -> np.ndarray:
+    b = agents.boxes[k]
+    return np.concatenate([to_local(b[..., :2], origin), wrap_angle(b[..., 2:3] - origin[2]), b[..., 3:5]], -1)
+
+
+def _route_points(line: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    from .geometry import cumulative_length, headings
+
+    cum = cumulative_length(line)
+    i = int(np.argmin(np.sum((line - origin[:2]) ** 2, axis=1)))
+    s = cum[i] - 20.0 + np.arange(ROUTE_POINTS, dtype=float)
+    valid = (s >= 0) & (s <= cum[-1])
+    sc = np.clip(s, 0, cum[-1])
+    pts = np.stack([np.interp(sc, cum, line[:, 0]), np.interp(sc, cum, line[:, 1])], 1)
+    h = np.interp(sc, cum, np.unwrap(headings(line)))
+    local = poses_to_local(np.concatenate([pts, h[:, None]], 1), origin).astype(np.float32)
+    local[~valid] = 0
+    return local, valid
+
+
+_RING_CACHE: dict[int, tuple] = {}
+
+
+def _map_rings(m) -> dict:
+    """Map geometry as coordinate rings, computed once per map."""
+    hit = _RING_CACHE.get(id(m))
+    if hit is not None and hit[0] is m:
+        return hit[1]
+    lanes = [i for i, ln in enumerate(m.lanes) if not ln.is_connector]
+    rings = {
+        "road": raster.polygon_rings([m.lane_polygons[i] for i in lanes] + m.intersections),
+        "walkways": raster.polygon_rings(m.walkways),
+        "centerlines": [ln.centerline for ln in m.lanes],
+        "drivable": raster.polygon_rings([m.drivable]),
+        "intersections": raster.polygon_rings(m.intersections),
+        "lanes": [raster.polygon_rings([m.lane_polygons[i]])[0] for i in lanes],
+        "lane_ids": lanes,
+    }
+    _RING_CACHE.clear()
+    _RING_CACHE[id(m)] = (m, rings)
+    return rings
+
+
+__all__ = ["EmbeddedWorld", "EGO_CENTER_SHIFT", "AGENT_CLASSES", "sample_token"]

@@ -1,0 +1,68 @@
+"""Rasters in the ego frame with OpenCV: NAVSIM's BEV semantic map and the scoring-context layers.
+
+Convention (NAVSIM TransFuser, ``bev_semantic_map``): row index grows with x (forward),
+column index with y (left), cell (i, j) covers x in [x0 + i r, x0 + (i + 1) r) and
+y in [y0 + j r, y0 + (j + 1) r).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import shapely
+
+from .geometry import box_corners, to_local
+
+BEV_CLASSES = ("background", "road", "walkways", "centerline", "static_objects", "vehicles", "pedestrians")
+_SHIFT = 2  # sub-pixel bits for cv2 drawing
+
+
+@dataclass(frozen=True)
+class Grid:
+    x0: float
+    y0: float
+    height: int
+    width: int
+    res: float
+
+    def pixels(self, local_xy: np.ndarray) -> np.ndarray:
+        """cv2 points (col, row) with _SHIFT fractional bits for ego-frame points (..., 2)."""
+        col = (local_xy[..., 1] - self.y0) / self.res
+        row = (local_xy[..., 0] - self.x0) / self.res
+        pts = np.stack([col, row], axis=-1) * (1 << _SHIFT)
+        return np.clip(pts, -(2**28), 2**28).astype(np.int32)
+
+
+def polygon_rings(polys) -> list[np.ndarray]:
+    """Exterior rings (N, 2) of polygons / multipolygons."""
+    out = []
+    for p in polys:
+        for part in getattr(p, "geoms", [p]):
+            if not part.is_empty:
+                out.append(shapely.get_coordinates(part.exterior))
+    return out
+
+
+def fill(canvas: np.ndarray, grid: Grid, rings_global: list[np.ndarray], origin: np.ndarray, value) -> None:
+    if not rings_global:
+        return
+    pts = [grid.pixels(to_local(r, origin)) for r in rings_global]
+    cv2.fillPoly(canvas, pts, value, lineType=cv2.LINE_8, shift=_SHIFT)
+
+
+def fill_boxes(canvas: np.ndarray, grid: Grid, boxes_local: np.ndarray, value) -> None:
+    """Boxes (N, 5) = x, y, heading, length, width already in the ego frame."""
+    if len(boxes_local) == 0:
+        return
+    c = box_corners(boxes_local[:, 0], boxes_local[:, 1], boxes_local[:, 2], boxes_local[:, 3], boxes_local[:, 4])
+    cv2.fillPoly(canvas, list(grid.pixels(c)), value, lineType=cv2.LINE_8, shift=_SHIFT)
+
+
+def polylines(canvas: np.ndarray, grid: Grid, lines_global: list[np.ndarray], origin: np.ndarray, value,
+              thickness: int) -> None:
+    if not lines_global:
+        return
+    pts = [grid.pixels(to_local(line, origin)) for line in lines_global]
+    cv2.polylines(canvas, pts, False, value, thickness=thickness, lineType=cv2.LINE_8, shift=_SHIFT)

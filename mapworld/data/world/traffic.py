@@ -1,0 +1,582 @@
+"""Vectorised 10 Hz traffic: IDM vehicles on lane paths, pedestrians, lights, yielding.
+
+Each moving vehicle follows a fixed :class:`Path` (a lane sequence, possibly with
+lane changes) and is simulated in its path coordinate ``s`` (metres along the
+path). Interactions are precomputed per scene as flat record arrays, so that a
+10 Hz step is a few dozen numpy operations over all vehicles at once:
+
+* follow records: vehicle ``j`` occupies a lane that ``i``'s path traverses; ``j``'s
+  position maps into ``i``'s path coordinate by a constant shift;
+* conflict records: paths crossing inside a junction; ``i`` yields to ``j`` when
+  ``T_j < T_i + bias`` (times of arrival, ``bias`` > 0 when ``j`` has right of way),
+  with ``bias_ij = -bias_ji`` so that exactly one of two vehicles yields;
+* stop records: stop lines of signalised connectors (stop on red; on amber stop
+  only if the needed deceleration is below the driver's amber threshold);
+* crosswalk records: stop before a crosswalk while a pedestrian is on it.
+
+Longitudinal control is the Intelligent Driver Model (Treiber et al. 2000),
+``a = a_max [1 - (v/v0)^4 - (s*/gap)^2]`` with ``s* = s0 + v T + v dv / (2 sqrt(a_max b))``,
+taking the most restrictive of all constraints, with a per-driver jerk limit.
+The desired speed ``v0(s)`` is the driver's speed capped by the path curvature
+(lateral acceleration limit) and made brake-feasible ahead of curves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString
+
+from .geometry import cumulative_length, headings, resample
+from .maps import RoadMap
+
+DT = 0.1
+T_START = -3.0  # simulation start (s); 1 s of warm-up before the earliest observation
+T_END = 5.0
+N_STEPS = int(round((T_END - T_START) / DT)) + 1  # 81 states
+K_NOW = int(round(-T_START / DT))  # index of t = 0
+VIRTUAL_SPAN = 12.0  # metres of a connector that are shared with its siblings (diverge / merge)
+
+
+def step_index(t: float) -> int:
+    return K_NOW + int(round(t / DT))
+
+
+@dataclass
+class Path:
+    """A drivable path: lane legs joined by lane changes, sampled every metre."""
+
+    points: np.ndarray  # (P, 2)
+    s: np.ndarray  # (P,) path coordinate (nominal: lane arclength, lane changes blended)
+    heading: np.ndarray  # (P,) unwrapped
+    curvature: np.ndarray  # (P,)
+    intervals: list[tuple[int, float, float, float]]  # (lane, a, b, k): s in [a, b] is lane coord s + k
+    legs: list[list[int]]
+    changes: list[tuple[float, float]]  # (s0, length) of each lane change
+
+    def leg_at(self, s: float) -> int:
+        """Index of the leg (lane sequence) the vehicle counts as being on at ``s``."""
+        return sum(1 for s0, length in self.changes if s >= s0 + length / 2)
+
+    def leg_centerline(self, m: RoadMap, leg: int) -> tuple[np.ndarray, float]:
+        """Concatenated centerline of a leg and the path coordinate of its first point."""
+        pts = _concat(m, self.legs[leg])
+        lane0 = self.legs[leg][0]
+        k = next(k for lane, _, _, k in self.intervals if lane == lane0)
+        return pts, -k
+
+
+def _concat(m: RoadMap, lanes: list[int]) -> np.ndarray:
+    parts = [m.lanes[lanes[0]].centerline] + [m.lanes[i].centerline[1:] for i in lanes[1:]]
+    return np.concatenate(parts)
+
+
+def _project(points: np.ndarray, p: np.ndarray) -> float:
+    """Arclength of the vertex of ``points`` nearest to ``p``."""
+    i = int(np.argmin(np.sum((points - p) ** 2, axis=1)))
+    return float(cumulative_length(points[: i + 1])[-1])
+
+
+def smoothstep5(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * x * (10 - 15 * x + 6 * x * x)
+
+
+def build_path(m: RoadMap, legs: list[list[int]], changes: list[tuple[float, float]]) -> Path:
+    """Path along ``legs[0]``, changing to ``legs[n+1]`` at ``changes[n] = (s0, length)``.
+
+    During a change the lateral position blends between the two legs with a quintic
+    smoothstep (zero lateral velocity and acceleration at both ends).
+    """
+    assert len(changes) == len(legs) - 1
+    key = (tuple(tuple(leg) for leg in legs), tuple(changes))
+    if key not in m.path_cache:  # vehicles in one lane often share a route; paths are read-only
+        m.path_cache[key] = _build_path(m, legs, changes)
+    return m.path_cache[key]
+
+
+def _build_path(m: RoadMap, legs: list[list[int]], changes: list[tuple[float, float]]) -> Path:
+    q = _concat(m, legs[0])
+    qs = cumulative_length(q)
+    intervals: list[tuple[int, float, float, float]] = []
+    start = 0.0
+    for lane in legs[0]:
+        length = m.lanes[lane].length
+        intervals.append((lane, start, start + length, -start))
+        start += length
+    for n, (s0, length) in enumerate(changes):
+        r = _concat(m, legs[n + 1])
+        rs = cumulative_length(r)
+        p0 = np.array([np.interp(s0, qs, q[:, 0]), np.interp(s0, qs, q[:, 1])])
+        u0 = _project(r, p0)
+        grid = np.arange(0.0, max(qs[-1], s0 + rs[-1] - u0) + 1e-9, 1.0)
+        before = np.stack([np.interp(grid, qs, q[:, 0]), np.interp(grid, qs, q[:, 1])], 1)
+        u = grid - s0 + u0
+        after = np.stack([np.interp(u, rs, r[:, 0]), np.interp(u, rs, r[:, 1])], 1)
+        w = smoothstep5((grid - s0) / length)[:, None]
+        keep = grid <= s0 + rs[-1] - u0
+        q = ((1 - w) * before + w * after)[keep]
+        qs = grid[keep]
+        end = s0 + length
+        intervals = [(ln, a, min(b, end), k) for ln, a, b, k in intervals if a < end]
+        c = 0.0
+        for lane in legs[n + 1]:
+            length_l = m.lanes[lane].length
+            a = c - u0 + s0
+            if a + length_l > s0 - 5.0:
+                intervals.append((lane, max(a, s0 - 5.0), a + length_l, -a))
+            c += length_l
+    if not changes:  # the same integer grid as a path with lane changes, so shared prefixes are identical
+        grid = np.arange(0.0, qs[-1] + 1e-9, 1.0)
+        q = np.stack([np.interp(grid, qs, q[:, 0]), np.interp(grid, qs, q[:, 1])], 1)
+        qs = grid
+    h = np.unwrap(headings(q))
+    kappa = np.gradient(h, qs) if len(q) > 2 else np.zeros(len(q))
+    kappa = np.convolve(np.pad(kappa, 3, mode="edge"), np.ones(7) / 7, mode="valid")
+    return Path(points=q, s=qs, heading=h, curvature=kappa, intervals=intervals, legs=legs, changes=list(changes))
+
+
+@dataclass
+class Driver:
+    """IDM parameters and hidden traits of one driver."""
+
+    v_desired: float
+    headway: float
+    min_gap: float
+    a_max: float
+    b_comf: float
+    jerk: float
+    lateral_accel: float
+    amber_decel: float  # stops on amber only if the needed deceleration is below this
+    gap_bias: float = 1.0  # scales right-of-way biases (gap acceptance)
+
+
+@dataclass
+class Vehicle:
+    path: Path
+    s0: float
+    v0: float
+    driver: Driver
+    length: float
+    width: float
+    front: float  # reference point to front bumper (m)
+    rear: float  # reference point to rear bumper
+    scripted_stops: list[tuple[float, float, float]] = field(default_factory=list)  # (s, t_from, t_to)
+
+
+@dataclass
+class Frozen:
+    """A stationary object standing in a lane (obstacle to overtake, broken-down car)."""
+
+    lane: int
+    u: float  # lane coordinate of its centre
+    length: float
+
+
+@dataclass
+class Pedestrian:
+    line: np.ndarray  # (P, 2) walking line
+    s0: float
+    speed: float
+    crosswalk: int = -1  # index into RoadMap.crosswalks when this pedestrian crosses
+    gap_time: float = 4.0  # needs approaching vehicles at least this far away in time
+    t_start: float = -1e9  # earliest time (s) a crossing pedestrian leaves the curb
+
+
+@dataclass
+class Scene:
+    """Everything the simulator needs; index 0 of ``vehicles`` is the ego."""
+
+    roadmap: RoadMap
+    vehicles: list[Vehicle]
+    frozen: list[Frozen]
+    pedestrians: list[Pedestrian]
+    light_states: np.ndarray  # (n_lights + 1, N_STEPS) 0 green / 1 amber / 2 red; row 0 = no light
+
+
+@dataclass
+class Rollout:
+    s: np.ndarray  # (N, T) path coordinate of moving vehicles
+    v: np.ndarray  # (N, T)
+    a: np.ndarray  # (N, T)
+    ped_s: np.ndarray  # (M, T)
+    ped_v: np.ndarray  # (M, T)
+
+
+class Records:
+    """Flat interaction records for a scene (see module docstring)."""
+
+    def __init__(self, scene: Scene, only_ego: bool = False):
+        m = scene.roadmap
+        veh = scene.vehicles
+        n = len(veh)
+        lane_occ: dict[int, list[tuple[int, float, float, float]]] = {}
+        for i, v in enumerate(veh):
+            for lane, a, b, k in v.path.intervals:
+                lane_occ.setdefault(lane, []).append((i, a, b, k))
+            for vlane, a, b, k in _virtual_intervals(m, v.path):
+                lane_occ.setdefault(vlane, []).append((i, a, b, k))
+        for f_idx, f in enumerate(scene.frozen):
+            lane_occ.setdefault(f.lane, []).append((n + f_idx, -1e9, 1e9, 0.0))
+        fi, fj, fa_j, fb_j, fdk, fa_i, fb_i = [], [], [], [], [], [], []
+        for occ in lane_occ.values():
+            for i, a_i, b_i, k_i in occ:
+                if i >= n or (only_ego and i != 0):
+                    continue
+                for j, a_j, b_j, k_j in occ:
+                    if j == i:
+                        continue
+                    fi.append(i), fj.append(j), fa_j.append(a_j), fb_j.append(b_j)
+                    fdk.append(k_j - k_i), fa_i.append(a_i), fb_i.append(b_i)
+        self.f_i = np.array(fi, dtype=np.int64)
+        self.f_j = np.array(fj, dtype=np.int64)
+        self.f_aj, self.f_bj = np.array(fa_j), np.array(fb_j)
+        self.f_dk, self.f_ai, self.f_bi = np.array(fdk), np.array(fa_i), np.array(fb_i)
+
+        # stop lines (signalised connectors) and crosswalk spans, from lane features
+        si, ss, sl = [], [], []
+        xi, xk, xin, xout = [], [], [], []
+        cw_spans = _crosswalk_spans(m)
+        for i, v in enumerate(veh):
+            if only_ego and i != 0:
+                continue
+            for lane, a, _b, k in v.path.intervals:
+                ln = m.lanes[lane]
+                if ln.is_connector and ln.light:
+                    si.append(i), ss.append(-k), sl.append(ln.light)
+                for cw, u_in, u_out in cw_spans.get(lane, ()):
+                    if a <= u_in - k:
+                        xi.append(i), xk.append(cw), xin.append(u_in - k), xout.append(u_out - k)
+        self.s_i, self.s_s, self.s_light = np.array(si, np.int64), np.array(ss), np.array(sl, np.int64)
+        # one crosswalk may be listed twice for a path (lane and its connector): keep unique
+        if xi:
+            uniq = np.unique(np.stack([xi, xk, np.round(xin, 1)], 1), axis=0, return_index=True)[1]
+            xi, xk, xin, xout = (np.asarray(arr)[uniq] for arr in (xi, xk, xin, xout))
+        self.x_i, self.x_k = np.array(xi, np.int64), np.array(xk, np.int64)
+        self.x_in, self.x_out = np.array(xin, float), np.array(xout, float)
+
+        # crossing conflicts between connectors used by two different vehicles
+        ci, cj, csi, csj, cb, cjl, cjstop = [], [], [], [], [], [], []
+        conn_use: dict[int, list[tuple[int, float]]] = {}
+        for i, v in enumerate(veh):
+            for lane, _a, _b, k in v.path.intervals:
+                if m.lanes[lane].is_connector:
+                    conn_use.setdefault(lane, []).append((i, k))
+        conns = sorted(conn_use)
+        for x, la in enumerate(conns):
+            for lb in conns[x + 1:]:
+                for ua, ub in _crossings(m, la, lb):
+                    bias = _right_of_way(m.lanes[la], m.lanes[lb])
+                    for i, k_i in conn_use[la]:
+                        for j, k_j in conn_use[lb]:
+                            if i == j:
+                                continue
+                            scale = veh[0].driver.gap_bias if 0 in (i, j) else 1.0
+                            for (p, kp, up, q, kq, uq, bb, lq) in (
+                                (i, k_i, ua, j, k_j, ub, bias * scale, lb),
+                                (j, k_j, ub, i, k_i, ua, -bias * scale, la),
+                            ):
+                                if only_ego and p != 0:
+                                    continue
+                                ci.append(p), cj.append(q), csi.append(up - kp), csj.append(uq - kq)
+                                cb.append(bb), cjl.append(m.lanes[lq].light), cjstop.append(-kq)
+        self.c_i, self.c_j = np.array(ci, np.int64), np.array(cj, np.int64)
+        self.c_si, self.c_sj, self.c_bias = np.array(csi), np.array(csj), np.array(cb)
+        self.c_jlight, self.c_jstop = np.array(cjl, np.int64), np.array(cjstop)
+
+
+def _virtual_intervals(m: RoadMap, path: Path):
+    """Connectors leaving one lane share their first metres, those entering one lane their last."""
+    for lane, a, b, k in path.intervals:
+        ln = m.lanes[lane]
+        if not ln.is_connector:
+            continue
+        parent = _parent(m, lane)
+        length = ln.length
+        if parent is not None:
+            yield (100_000 + parent, a, min(b, a + VIRTUAL_SPAN), k)
+        if ln.successors:
+            # coordinate measured so that all connectors into the lane end at u = 0
+            yield (200_000 + ln.successors[0], max(a, b - VIRTUAL_SPAN), b, k - length)
+
+
+_SPAN_CACHE: dict[int, dict] = {}
+
+
+def _crosswalk_spans(m: RoadMap) -> dict[int, list[tuple[int, float, float]]]:
+    """Lane coordinates (u_in, u_out) where each lane crosses each crosswalk."""
+    key = id(m)
+    if key in _SPAN_CACHE and _SPAN_CACHE[key][0] is m:
+        return _SPAN_CACHE[key][1]
+    spans: dict[int, list] = {}
+    if m.crosswalks:
+        polys = [c.polygon for c in m.crosswalks]
+        lines = [LineString(ln.centerline) for ln in m.lanes]
+        tree = shapely.STRtree(polys)
+        li, ci = tree.query(lines, predicate="intersects")
+        for lane, cw in zip(li.tolist(), ci.tolist(), strict=True):
+            inter = lines[lane].intersection(polys[cw])
+            if inter.is_empty:
+                continue
+            pts = shapely.get_coordinates(inter)
+            u = [lines[lane].project(shapely.Point(p)) for p in pts]
+            spans.setdefault(lane, []).append((cw, min(u) - 0.5, max(u) + 0.5))
+    _SPAN_CACHE.clear()
+    _SPAN_CACHE[key] = (m, spans)
+    return spans
+
+
+def _crossings(m: RoadMap, la: int, lb: int) -> list[tuple[float, float]]:
+    """Lane coordinates of crossing points of two connectors (shared ends excluded)."""
+    a, b = m.lanes[la], m.lanes[lb]
+    if a.successors == b.successors or _parent(m, la) == _parent(m, lb):
+        return []  # merging or diverging: handled as following on a virtual shared lane
+    la_line, lb_line = LineString(a.centerline), LineString(b.centerline)
+    inter = la_line.intersection(lb_line)
+    if inter.is_empty:
+        return []
+    out = []
+    for p in shapely.get_coordinates(inter):
+        point = shapely.Point(p)
+        out.append((la_line.project(point), lb_line.project(point)))
+    return out
+
+
+def _parent(m: RoadMap, lane: int) -> int | None:
+    return m.parents.get(lane)
+
+
+_TURN_RANK = {"straight": 0, "right": 1, "left": 2}
+
+
+def _right_of_way(a, b) -> float:
+    """Bias (s) for ``a`` yielding to ``b``: positive when ``b`` has right of way."""
+    if a.priority != b.priority:
+        return 3.0 if b.priority else -3.0
+    return 1.5 * float(np.sign(_TURN_RANK[a.turn] - _TURN_RANK[b.turn]))
+
+
+class Simulator:
+    """Runs a :class:`Scene` at 10 Hz; the ego can be re-simulated against a logged rollout."""
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        veh = scene.vehicles
+        self.n = len(veh)
+        n_all = self.n + len(scene.frozen)
+        # concatenate all paths so one np.interp call serves every vehicle
+        offsets, cum = [], []
+        total = 0.0
+        xs, ys, hs, vl = [], [], [], []
+        for v in veh:
+            p = v.path
+            offsets.append(total - p.s[0])
+            cum.append(p.s + total - p.s[0])
+            xs.append(p.points[:, 0]), ys.append(p.points[:, 1]), hs.append(p.heading)
+            vl.append(_speed_profile(p, v.driver))
+            total += p.s[-1] - p.s[0] + 1000.0
+        self.offset = np.array(offsets)
+        self.cum = np.concatenate(cum)
+        self.px, self.py, self.ph = np.concatenate(xs), np.concatenate(ys), np.concatenate(hs)
+        self.vlim = np.concatenate(vl)
+        self.path_end = np.array([v.path.s[-1] for v in veh])
+        d = [v.driver for v in veh]
+        self.a_max = np.array([x.a_max for x in d])
+        self.b = np.array([x.b_comf for x in d])
+        self.T = np.array([x.headway for x in d])
+        self.gap0 = np.array([x.min_gap for x in d])
+        self.jerk = np.array([x.jerk for x in d])
+        self.amber = np.array([x.amber_decel for x in d])
+        self.front = np.array([v.front for v in veh] + [f.length / 2 for f in scene.frozen])
+        self.rear = np.array([v.rear for v in veh] + [f.length / 2 for f in scene.frozen])
+        self.frozen_s = np.array([f.u for f in scene.frozen])
+        self.n_all = n_all
+        self.lights = scene.light_states
+        peds = scene.pedestrians
+        self.ped_len = np.array([cumulative_length(p.line)[-1] for p in peds])
+        self.ped_speed = np.array([p.speed for p in peds])
+        self.ped_cw = np.array([p.crosswalk for p in peds], dtype=np.int64)
+        self.ped_gap = np.array([p.gap_time for p in peds])
+        self.ped_t_start = np.array([p.t_start for p in peds])
+        self.n_cw = len(scene.roadmap.crosswalks)
+        self.scripted = [(i, s, t0, t1) for i, v in enumerate(veh) for s, t0, t1 in v.scripted_stops]
+
+    # -- one IDM evaluation over all constraints ------------------------------------------
+    def _accel(self, k: int, s_all: np.ndarray, v_all: np.ndarray, ped_crossing: np.ndarray,
+               rec: Records, movers: np.ndarray) -> np.ndarray:
+        n = self.n
+        s, v = s_all[:n], v_all[:n]
+        v0 = np.maximum(np.interp(self.offset + s, self.cum, self.vlim), 0.1)
+        a_free = self.a_max * (1.0 - (v / v0) ** 4)
+        sqrt_ab = 2.0 * np.sqrt(self.a_max * self.b)
+        worst = np.zeros(n)
+
+        def constrain(idx, gap, v_lead):
+            if idx.size == 0:
+                return
+            vi = v[idx]
+            s_star = self.gap0[idx] + np.maximum(0.0, vi * self.T[idx] + vi * (vi - v_lead) / sqrt_ab[idx])
+            term = -self.a_max[idx] * (s_star / np.maximum(gap, 0.05)) ** 2
+            np.minimum.at(worst, idx, term)
+
+        # follow records
+        if rec.f_i.size:
+            sj = s_all[rec.f_j]
+            ok = (sj >= rec.f_aj) & (sj <= rec.f_bj)
+            S = sj + rec.f_dk
+            si = s[rec.f_i]
+            ok &= (S >= rec.f_ai) & (S <= rec.f_bi) & (S > si)
+            idx = rec.f_i[ok]
+            gap = S[ok] - self.rear[rec.f_j[ok]] - si[ok] - self.front[idx]
+            constrain(idx, gap, v_all[rec.f_j[ok]])
+        # stop lines
+        if rec.s_i.size:
+            state = self.lights[rec.s_light, k]
+            si = s[rec.s_i]
+            dist = rec.s_s - si - self.front[rec.s_i] - 0.5
+            need = v[rec.s_i] ** 2 / (2 * np.maximum(dist, 0.1))
+            stop = (dist > -0.5) & ((state == 2) | ((state == 1) & (need < self.amber[rec.s_i])))
+            # on red, a vehicle that can no longer stop (over 5 m/s^2 needed) goes through
+            stop &= need < 5.0
+            constrain(rec.s_i[stop], dist[stop], 0.0)
+        # crosswalks
+        if rec.x_i.size:
+            si = s[rec.x_i]
+            dist = rec.x_in - si - self.front[rec.x_i] - 1.0
+            need = v[rec.x_i] ** 2 / (2 * np.maximum(dist, 0.1))
+            stop = ped_crossing[rec.x_k] & (dist > -0.5) & (need < 6.0)
+            constrain(rec.x_i[stop], dist[stop], 0.0)
+        # crossing conflicts
+        if rec.c_i.size:
+            si, sj = s[rec.c_i], s_all[rec.c_j]
+            vi, vj = v[rec.c_i], v_all[rec.c_j]
+            d_i = rec.c_si - si - self.front[rec.c_i]
+            d_j = rec.c_sj - sj - self.front[rec.c_j]
+            j_clear = d_j < -(self.front[rec.c_j] + self.rear[rec.c_j] + 1.0)
+            j_held = (self.lights[rec.c_jlight, k] == 2) & (sj < rec.c_jstop - self.front[rec.c_j])
+            t_i = np.maximum(d_i, 0.0) / np.maximum(vi, 1.0)
+            t_j = np.maximum(d_j, 0.0) / np.maximum(vj, 1.0)
+            committed = d_i < vi**2 / (2 * 4.0) + 0.5
+            yld = ~j_clear & ~j_held & (d_j < 50.0) & ~committed & (t_j < t_i + rec.c_bias)
+            constrain(rec.c_i[yld], d_i[yld] - 2.0, 0.0)
+        # scripted stops (a driver stopping for a pick-up, a parking manoeuvre, ...)
+        t = T_START + k * DT
+        for i, s_stop, t0, t1 in self.scripted:
+            if t0 <= t < t1 and movers[i]:
+                constrain(np.array([i]), np.array([s_stop - s[i] - self.front[i]]), 0.0)
+        return a_free + worst
+
+    def run(self, log: Rollout | None = None, start: int = 0) -> Rollout:
+        """Simulate all vehicles, or with ``log`` only the ego from step ``start`` (others replayed)."""
+        n, steps = self.n, N_STEPS
+        only_ego = log is not None
+        rec = Records(self.scene, only_ego=only_ego)
+        S = np.zeros((n, steps))
+        V = np.zeros((n, steps))
+        A = np.zeros((n, steps))
+        n_p = len(self.scene.pedestrians)
+        PS = np.zeros((n_p, steps))
+        PV = np.zeros((n_p, steps))
+        if log is None:
+            S[:, 0] = [v.s0 for v in self.scene.vehicles]
+            V[:, 0] = [v.v0 for v in self.scene.vehicles]
+            PS[:, 0] = [p.s0 for p in self.scene.pedestrians]
+            k0 = 0
+        else:
+            S[:], V[:], A[:], PS[:], PV[:] = log.s, log.v, log.a, log.ped_s, log.ped_v
+            k0 = start
+        movers = np.ones(n, dtype=bool) if log is None else np.arange(n) == 0
+        crossing_state = np.zeros(n_p, dtype=bool)
+        crossers = self.ped_cw >= 0
+        for k in range(k0, steps - 1):
+            s_all = np.concatenate([S[:, k], self.frozen_s])
+            v_all = np.concatenate([V[:, k], np.zeros(len(self.frozen_s))])
+            ped_on = np.zeros(self.n_cw, dtype=bool)
+            if n_p:
+                on = crossers & (crossing_state | (PS[:, k] > 0.0)) & (PS[:, k] < self.ped_len)
+                np.logical_or.at(ped_on, self.ped_cw[on], True)
+            acc = self._accel(k, s_all, v_all, ped_on, rec, movers)
+            a_prev = A[:, k]
+            acc = np.clip(acc, -8.0, self.a_max)
+            acc = np.clip(acc, a_prev - self.jerk * 1.6 * DT, a_prev + self.jerk * DT)
+            v_new = np.maximum(V[:, k] + acc * DT, 0.0)
+            acc = (v_new - V[:, k]) / DT
+            s_new = S[:, k] + 0.5 * (V[:, k] + v_new) * DT
+            upd = movers
+            S[upd, k + 1], V[upd, k + 1], A[upd, k + 1] = s_new[upd], v_new[upd], acc[upd]
+            if n_p and log is None:
+                self._step_pedestrians(k, PS, PV, crossing_state, S[:, k], V[:, k], rec)
+        return Rollout(S, V, A, PS, PV)
+
+    def _step_pedestrians(self, k, PS, PV, crossing_state, s, v, rec: Records) -> None:
+        walking = self.ped_cw < 0
+        # pedestrians at a curb start crossing when the light allows and traffic is far enough
+        waiting = ~walking & ~crossing_state & (self.ped_t_start <= T_START + k * DT)
+        if waiting.any():
+            cw_light = np.array([c.light for c in self.scene.roadmap.crosswalks], dtype=np.int64)
+            for p in np.flatnonzero(waiting):
+                cw = self.ped_cw[p]
+                if cw_light[cw] and self.lights[cw_light[cw], k] != 2:
+                    continue
+                sel = rec.x_k == cw
+                if sel.any():
+                    i = rec.x_i[sel]
+                    d = rec.x_in[sel] - s[i] - self.front[i]
+                    beyond = rec.x_out[sel] - s[i] + self.rear[i] + 1.0
+                    # pedestrians trust a driver who can still stop comfortably (2.5 m/s^2)
+                    danger = (beyond > 0) & (d < v[i] ** 2 / 5.0 + v[i] * self.ped_gap[p] + 3.0)
+                    if danger.any():
+                        continue
+                crossing_state[p] = True
+        moving = walking | (crossing_state & (PS[:, k] < self.ped_len))
+        PV[:, k + 1] = np.where(moving, self.ped_speed, 0.0)
+        PS[:, k + 1] = np.minimum(PS[:, k] + PV[:, k + 1] * DT, self.ped_len)
+
+    # -- geometry of a rollout ------------------------------------------------------------
+    def vehicle_poses(self, S: np.ndarray, first: int = 0) -> np.ndarray:
+        """(n, T, 3) poses of vehicles ``first .. first + n - 1`` (ego: rear axle; others: centre)."""
+        rows = slice(first, first + len(S))
+        g = self.offset[rows, None] + np.clip(S, None, self.path_end[rows, None])
+        return np.stack([np.interp(g, self.cum, self.px), np.interp(g, self.cum, self.py),
+                         np.interp(g, self.cum, self.ph)], axis=-1)
+
+    def pedestrian_poses(self, PS: np.ndarray) -> np.ndarray:
+        out = np.zeros(PS.shape + (3,))
+        for p, ped in enumerate(self.scene.pedestrians):
+            cum = cumulative_length(ped.line)
+            h = np.arctan2(*np.diff(ped.line, axis=0).T[::-1])
+            out[p, :, 0] = np.interp(PS[p], cum, ped.line[:, 0])
+            out[p, :, 1] = np.interp(PS[p], cum, ped.line[:, 1])
+            out[p, :, 2] = h[np.clip(np.searchsorted(cum, PS[p]) - 1, 0, len(h) - 1)]
+        return out
+
+
+def _speed_profile(path: Path, driver: Driver) -> np.ndarray:
+    """Desired speed along a path: capped by curvature, and reachable at b_comf before curves.
+
+    The backward pass v_i^2 = min_{j >= i} (v_j^2 + 2 b (s_j - s_i)) is a reversed running minimum.
+    """
+    cap = np.sqrt(driver.lateral_accel / np.maximum(np.abs(path.curvature), 1e-6))
+    v = np.minimum(driver.v_desired, cap)
+    b = 0.8 * driver.b_comf
+    w = v**2 + 2 * b * path.s
+    w = np.minimum.accumulate(w[::-1])[::-1]
+    return np.sqrt(np.maximum(w - 2 * b * path.s, 0.0))
+
+
+def light_states(m: RoadMap) -> np.ndarray:
+    """(n_lights + 1, N_STEPS) light states over the simulated window; row 0 is 'no light' (green)."""
+    ids = m.light_ids()
+    n = (max(ids) if ids else 0) + 1
+    out = np.zeros((n, N_STEPS), dtype=np.int8)
+    t = T_START + DT * np.arange(N_STEPS)
+    for light in ids:
+        out[light] = m.signals.state(light, t)
+    return out
+
+
+def walking_line(line: np.ndarray, reverse: bool) -> np.ndarray:
+    pts = resample(line, 1.0)
+    return pts[::-1].copy() if reverse else pts

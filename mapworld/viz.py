@@ -1,0 +1,119 @@
+"""Pictures of samples for people: the BEV semantic target and the scoring context with futures."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .data.world.generator import AGENT_CLASSES, SCENE_GRID
+from .data.world.geometry import box_corners
+from .data.world.scenarios import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
+
+BEV_COLOURS = np.array([  # BGR per NAVSIM class
+    (40, 40, 40), (110, 110, 110), (160, 200, 160), (230, 230, 230), (0, 200, 255), (255, 120, 40),
+    (60, 60, 255)], np.uint8)
+
+
+def _to_px(xy: np.ndarray, x0: float, y0: float, res: float, height: int, width: int, scale: float) -> np.ndarray:
+    """Ego-frame metres -> display pixels with forward up and left on the left."""
+    row = (xy[..., 0] - x0) / res
+    col = (xy[..., 1] - y0) / res
+    return np.stack([(width - col) * scale, (height - row) * scale], -1)
+
+
+def _poly(img, pts, colour, closed=True, thickness=1, fill=False):
+    p = np.round(pts * 16).astype(np.int32)
+    if fill:
+        cv2.fillPoly(img, [p], colour, lineType=cv2.LINE_AA, shift=4)
+    else:
+        cv2.polylines(img, [p], closed, colour, thickness, lineType=cv2.LINE_AA, shift=4)
+
+
+def scene_panel(sample: dict, scale: float = 2.0) -> np.ndarray:
+    sc = {k: np.asarray(v) for k, v in sample["scene"].items()}
+    g = SCENE_GRID
+    img = np.zeros((g.height, g.width, 3), np.uint8)
+    img[:] = (30, 45, 30)
+    img[sc["drivable"]] = (95, 95, 95)
+    img[sc["intersection"] & sc["drivable"]] = (80, 80, 80)
+    img[sc["oncoming"]] = (80, 80, 120)
+    lane = sc["lane_id"]
+    edge = np.zeros_like(sc["drivable"])
+    edge[1:] |= lane[1:] != lane[:-1]
+    edge[:, 1:] |= lane[:, 1:] != lane[:, :-1]
+    img[edge & sc["drivable"]] = (200, 200, 200)
+    lid = sc["light_id"]
+    for light in np.unique(lid[lid > 0]):
+        red = sc["light_red"][light - 1, 0]
+        img[lid == light] = (60, 60, 200) if red else (60, 170, 60)
+    img = cv2.flip(img, -1)  # rows: forward up; columns: left on the left
+    img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+
+    def px(xy):
+        return _to_px(xy, g.x0, g.y0, g.res, g.height, g.width, scale)
+
+    route = sc["route"][sc["route_valid"]]
+    for a, b in zip(route[:-1:3], route[1::3], strict=False):
+        _poly(img, px(np.stack([a[:2], b[:2]])), (255, 255, 0), closed=False)
+    boxes, valid, cls = sc["agent_boxes"], sc["agent_valid"], sc["agent_class"]
+    colours = {1: (255, 150, 60), 2: (60, 160, 255)}
+    for a in range(boxes.shape[1]):
+        if not valid[0, a]:
+            continue
+        c = colours.get(int(cls[a]), (0, 220, 255))
+        trail = boxes[valid[:, a], a, :2]
+        if len(trail) > 1 and cls[a] in (1, 2):
+            _poly(img, px(trail), tuple(int(v * 0.6) for v in c), closed=False)
+        b = boxes[0, a]
+        _poly(img, px(box_corners(b[0], b[1], b[2], b[3], b[4])), c, fill=True)
+    for alt in sc.get("alt_futures", []):
+        _poly(img, px(alt[:, :2]), (255, 80, 255), closed=False, thickness=2)
+    _poly(img, px(sc["expert_future"][:, :2]), (80, 255, 80), closed=False, thickness=2)
+    for p in sc["ego_past"][::5]:
+        cv2.circle(img, tuple(np.round(px(p[:2])).astype(int)), 3, (255, 255, 255), -1, cv2.LINE_AA)
+    _poly(img, px(box_corners(0.0, 0.0, 0.0, EGO_LENGTH, EGO_WIDTH, EGO_CENTER_SHIFT)), (80, 255, 80), fill=True)
+    return img
+
+
+def bev_panel(sample: dict, height: int) -> np.ndarray:
+    bev = np.asarray(sample["targets"]["bev_semantic"])
+    img = BEV_COLOURS[bev]
+    img = cv2.flip(img, -1)
+    s = height / img.shape[0]
+    img = cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_NEAREST)
+    h, w = bev.shape
+    res = 64.0 / w  # lateral extent is 64 m in every profile
+    traj = np.asarray(sample["targets"]["trajectory"])
+    pts = _to_px(traj[:, :2], 0.0, -w * res / 2, res, h, w, s)
+    _poly(img, pts, (80, 255, 80), closed=False, thickness=2)
+    return img
+
+
+def render_preview(sample: dict) -> np.ndarray:
+    """A BGR picture: the BEV semantic target (left) and the scoring context (right)."""
+    scene = scene_panel(sample)
+    bev = bev_panel(sample, scene.shape[0] // 2)
+    left = np.zeros((scene.shape[0], bev.shape[1], 3), np.uint8)
+    left[: bev.shape[0]] = bev
+    meta = sample["meta"]
+    lines = [f"{meta['split']} {meta['token']}", meta["scenario_type"],
+             "cmd " + "LFRU"[int(np.argmax(np.asarray(sample['features']['ego_status'])[:4]))],
+             f"v {float(np.asarray(sample['features']['ego_status'])[4]):.1f} m/s",
+             "green: logged future", "magenta: alternatives", "white: history (2 Hz)"]
+    for i, text in enumerate(lines):
+        cv2.putText(left, text, (8, bev.shape[0] + 28 + 24 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
+                    (230, 230, 230), 1, cv2.LINE_AA)
+    legend = [(n, tuple(int(c) for c in BEV_COLOURS[i])) for i, n in enumerate(
+        ("bg", "road", "walkway", "centerline", "static", "vehicle", "pedestrian"))]
+    for i, (name, colour) in enumerate(legend):
+        y = bev.shape[0] + 28 + 24 * (len(lines) + i)
+        cv2.rectangle(left, (8, y - 12), (22, y + 2), colour, -1)
+        cv2.putText(left, name, (30, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (230, 230, 230), 1, cv2.LINE_AA)
+    _ = AGENT_CLASSES
+    return np.concatenate([left, scene], axis=1)
+
+
+def write_preview(sample: dict, path: str) -> None:
+    img = render_preview(sample)
+    if not cv2.imwrite(str(path), img):
+        raise OSError(f"preview: could not write {path}")

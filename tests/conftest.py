@@ -1,0 +1,49 @@
+import multiprocessing as mp
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+import helpers  # noqa: E402
+
+from mapworld.data.world import EmbeddedWorld, WorldConfig  # noqa: E402
+
+CORPUS_SIZE = 1000
+
+
+def _summarise(index: int) -> dict:
+    world = _summarise.world
+    s = world.sample("val", index)
+    sc = s["scene"]
+    past, fut = sc["ego_past"], sc["expert_future"]
+    alts = sc["alt_futures"]
+    return {
+        "index": index,
+        "scenario_type": s["meta"]["scenario_type"],
+        "logged": (helpers.overlaps_any_agent(fut, sc), helpers.corners_drivable(fut, sc),
+                   helpers.comfortable(past, fut)),
+        "alts": [(helpers.overlaps_any_agent(a, sc), helpers.corners_drivable(a, sc), helpers.comfortable(past, a))
+                 for a in alts],
+        "alt_spread_4s": float(max(np.hypot(*(a[40, :2] - fut[40, :2])) for a in alts)),
+        "events": helpers.events(s),
+        "speed": float(s["features"]["ego_status"][4]),
+    }
+
+
+def _init():
+    _summarise.world = EmbeddedWorld(WorldConfig(), "tiny")
+
+
+@pytest.fixture(scope="session")
+def val_corpus():
+    """Summaries of the first 1 000 val samples, computed from the samples' own arrays."""
+    with mp.get_context("fork").Pool(2, initializer=_init) as pool:
+        return pool.map(_summarise, range(CORPUS_SIZE), chunksize=25)
+
+
+@pytest.fixture(scope="session")
+def tiny_world():
+    return EmbeddedWorld(WorldConfig(train_size=64, val_size=32, test_size=16, ood_size=16), "tiny")
