@@ -161,12 +161,12 @@ def pedestrians(rng: np.random.Generator, m: maps.RoadMap, stats: WorldStats, ce
             near = np.flatnonzero(np.hypot(*(line - centre).T) < 70.0)
             if near.size == 0:
                 continue
-            pts = walking_line(line, reverse=bool(rng.random() < 0.5))
+            reverse = bool(rng.random() < 0.5)
+            pts = walking_line(line, reverse=reverse)
             idx = int(rng.choice(near))
-            s0 = float(idx if not np.array_equal(pts[0], line[0]) else idx)
-            s0 = min(s0, max(len(pts) - 30.0, 0.0))
+            s0 = min(float(len(pts) - 1 - idx if reverse else idx), max(len(pts) - 30.0, 0.0))
             out.append(Pedestrian(line=pts, s0=s0, speed=float(rng.uniform(1.0, 1.6))))
-    for k, cw in enumerate(m.crosswalks):
+    for k in range(len(m.crosswalks)):
         if rng.random() < crossing_rate:
             out.append(crosser(rng, m, k, t_start=float(rng.uniform(-3.0, 3.0))))
     return out

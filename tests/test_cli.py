@@ -1,0 +1,32 @@
+"""The mapworld command: preview writes a PNG, the data benchmark ends with a JSON line."""
+
+import json
+import subprocess
+import sys
+
+import cv2
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "mapworld", *args], capture_output=True, text=True)
+
+
+def test_preview_writes_a_png(tmp_path):
+    out = tmp_path / "preview.png"
+    res = _run("preview", "--split", "val", "--index", "4", "--out", str(out), "--profile", "tiny")
+    assert res.returncode == 0, res.stderr
+    img = cv2.imread(str(out))
+    assert img is not None and img.shape[0] >= 512 and img.std() > 10
+
+
+def test_preview_bad_index_is_a_clear_error(tmp_path):
+    res = _run("preview", "--index", "5000", "--out", str(tmp_path / "x.png"))
+    assert res.returncode == 2 and "out of range for split 'val'" in res.stderr
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_bench_data_prints_json_last():
+    res = _run("bench", "data", "--profile", "tiny", "--n", "4", "--runs", "1")
+    assert res.returncode == 0, res.stderr
+    result = json.loads(res.stdout.strip().splitlines()[-1])
+    assert result["samples_per_s"] > 0 and result["eval_samples_per_s"] > 0
