@@ -18,13 +18,15 @@ from .geometry import bezier, cumulative_length, headings, offset, resample
 
 STATIC_CLASSES = ("traffic_cone", "barrier", "czone_sign", "generic_object")
 AMBER_S = 3.0
+STEP = 2.0  # m between centerline vertices of roads (junction connectors: 1 m)
+ROAD_START = 150.0  # m of road before the map origin
 ALL_RED_S = 1.0
 
 
 @dataclass
 class Lane:
     id: int
-    centerline: np.ndarray  # (P, 2), about 1 m spacing, in travel direction
+    centerline: np.ndarray  # (P, 2) in travel direction, STEP apart (connectors 1 m)
     width: float
     road: int  # lane group (NAVSIM roadblock): same road, same direction
     speed_limit: float
@@ -37,9 +39,10 @@ class Lane:
     arm: int = -1  # intersection arm of this lane (connectors: the incoming arm)
     priority: bool = True  # unsignalised junctions: False for the yielding approach
 
-    @property
-    def length(self) -> float:
-        return float(cumulative_length(self.centerline)[-1])
+    length: float = 0.0  # set from the centerline
+
+    def __post_init__(self) -> None:
+        self.length = float(cumulative_length(self.centerline)[-1])
 
 
 @dataclass
@@ -171,9 +174,9 @@ def _midblock_crosswalk(m: RoadMap, reference: np.ndarray, at: float, half_right
 
 def straight_or_curve(rng: np.random.Generator, stats, lanes_fwd: int, lanes_bwd: int, curved: bool,
                       crosswalk_at: float | None = None) -> RoadMap:
-    """A long road (450 m of straight line, or straight-arc-straight) through the map origin.
+    """A long road (350 m of straight line, or straight-arc-straight) through the map origin.
 
-    The reference runs from x = -200 m; the arc (if any) starts at the origin.
+    The reference runs from x = -ROAD_START; the arc (if any) starts at the origin.
     """
     m = RoadMap(family="curve" if curved else "straight")
     width = float(rng.uniform(*stats.lane_width))
@@ -181,28 +184,30 @@ def straight_or_curve(rng: np.random.Generator, stats, lanes_fwd: int, lanes_bwd
     if curved:
         radius = float(rng.uniform(*stats.curve_radius))
         angle = float(rng.uniform(np.pi / 3, np.pi * 2 / 3)) * rng.choice([-1, 1])
-        arc_t = np.linspace(0, abs(angle), max(int(radius * abs(angle)), 8))
+        arc_t = np.linspace(0, abs(angle), max(int(radius * abs(angle) / STEP), 8))
         sign = np.sign(angle)
         arc = np.stack([radius * np.sin(arc_t), sign * radius * (1 - np.cos(arc_t))], axis=1)
         end_h = angle
-        tail = arc[-1] + np.linspace(1, 200, 200)[:, None] * np.array([np.cos(end_h), np.sin(end_h)])
-        reference = np.concatenate([np.stack([np.linspace(-200, -1, 200), np.zeros(200)], 1), arc, tail])
+        tail = arc[-1] + np.arange(STEP, 160.0 + 1e-9, STEP)[:, None] * np.array([np.cos(end_h), np.sin(end_h)])
+        head = np.stack([np.arange(-ROAD_START, 0.0, STEP), np.zeros(int(ROAD_START / STEP))], 1)
+        reference = np.concatenate([head, arc, tail])
         m.curve_radius = radius
         # inner lanes of a tight curve need the radius to exceed the road half width
         speed = min(speed, float(np.sqrt(2.0 * radius)))
     else:
-        reference = np.stack([np.linspace(-200, 250, 451), np.zeros(451)], axis=1)
-    reference = resample(reference, 1.0)
+        x = np.arange(-ROAD_START, 200.0 + 1e-9, STEP)
+        reference = np.stack([x, np.zeros_like(x)], axis=1)
+    reference = resample(reference, STEP)
     fwd, bwd = _add_road(m, reference, lanes_fwd, lanes_bwd, width, speed)
     half_r, half_l = lanes_fwd * width, lanes_bwd * width
     _road_sides(m, rng, reference, half_r, half_l, stats.parked_probability)
     if crosswalk_at is not None:  # metres past the map origin along the road
-        _midblock_crosswalk(m, reference, 200.0 + crosswalk_at, half_r, half_l)
+        _midblock_crosswalk(m, reference, ROAD_START + crosswalk_at, half_r, half_l)
     return m.finalize()
 
 
 def intersection(rng: np.random.Generator, stats, n_main: int, n_cross: int, arms: tuple[int, ...],
-                 signalised: bool, arm_length: float = 160.0) -> RoadMap:
+                 signalised: bool, arm_length: float = 130.0) -> RoadMap:
     """A 4-way (arms 0..3) or T (three of them) intersection centred on the map origin.
 
     Arm k points along angle k * 90 deg. Each incoming lane gets connectors: left from
@@ -219,7 +224,7 @@ def intersection(rng: np.random.Generator, stats, n_main: int, n_cross: int, arm
     for k in arms:
         u = np.array([np.cos(k * np.pi / 2), np.sin(k * np.pi / 2)])
         n = np.array([-u[1], u[0]])
-        ref = r0[k] * u + np.linspace(0, arm_length, int(arm_length) + 1)[:, None] * u
+        ref = r0[k] * u + np.arange(0.0, arm_length + 1e-9, STEP)[:, None] * u
         outgoing[k], incoming[k] = _add_road(m, ref, lanes_of[k], lanes_of[k], width, speed, arm=k)
         hull += [r0[k] * u + (half[k] + 0.5) * n, r0[k] * u - (half[k] + 0.5) * n]
         _road_sides(m, rng, ref, half[k], half[k], 0.0)

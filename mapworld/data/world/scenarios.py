@@ -14,7 +14,9 @@ import numpy as np
 
 from . import maps
 from .config import WorldStats
+from .geometry import cumulative_length
 from .traffic import (
+    T_START,
     Driver,
     Frozen,
     Path,
@@ -23,6 +25,7 @@ from .traffic import (
     Vehicle,
     build_path,
     light_states,
+    speed_profile,
     walking_line,
 )
 
@@ -62,7 +65,7 @@ def draw_driver(rng: np.random.Generator, stats: WorldStats, speed_limit: float,
         headway=1.8 - 0.8 * alpha + float(rng.uniform(-0.15, 0.15)),
         min_gap=2.5 - 1.0 * alpha + float(rng.uniform(-0.3, 0.3)),
         a_max=1.0 + 0.9 * alpha + float(rng.uniform(-0.15, 0.15)),
-        b_comf=1.5 + 1.0 * alpha,
+        b_comf=(1.3 + 0.8 * alpha) if ego else 1.5 + 1.0 * alpha,
         jerk=2.4 if ego else 5.0,
         lateral_accel=(1.6 + 1.0 * alpha) if ego else 2.5 + alpha,
         amber_decel=3.2 - 1.4 * alpha,
@@ -104,7 +107,7 @@ def _initial_speed(m: maps.RoadMap, lanes: list[int], u: float, v: float, lights
 
 
 def populate(rng: np.random.Generator, m: maps.RoadMap, stats: WorldStats, lights: np.ndarray,
-             centre: np.ndarray, keep_out: list[tuple[int, float, float]], radius: float = 140.0) -> list[Vehicle]:
+             centre: np.ndarray, keep_out: list[tuple[int, float, float]], radius: float = 110.0) -> list[Vehicle]:
     """Background traffic on every non-connector lane within ``radius`` of ``centre``.
 
     ``keep_out`` lists (lane, u_lo, u_hi) lane-coordinate ranges that stay empty at
@@ -163,8 +166,9 @@ def pedestrians(rng: np.random.Generator, m: maps.RoadMap, stats: WorldStats, ce
                 continue
             reverse = bool(rng.random() < 0.5)
             pts = walking_line(line, reverse=reverse)
-            idx = int(rng.choice(near))
-            s0 = min(float(len(pts) - 1 - idx if reverse else idx), max(len(pts) - 30.0, 0.0))
+            cum = cumulative_length(line)
+            at = float(cum[int(rng.choice(near))])
+            s0 = min(cum[-1] - at if reverse else at, max(cum[-1] - 30.0, 0.0))
             out.append(Pedestrian(line=pts, s0=s0, speed=float(rng.uniform(1.0, 1.6))))
     for k in range(len(m.crosswalks)):
         if rng.random() < crossing_rate:
@@ -219,7 +223,7 @@ def parked_cars(rng: np.random.Generator, m: maps.RoadMap, centre: np.ndarray) -
 
 def _lane_point(m: maps.RoadMap, lane: int, u: float) -> np.ndarray:
     c = m.lanes[lane].centerline
-    cum = np.concatenate([[0], np.cumsum(np.hypot(*np.diff(c, axis=0).T))])
+    cum = cumulative_length(c)
     return np.array([np.interp(u, cum, c[:, 0]), np.interp(u, cum, c[:, 1])])
 
 
@@ -229,6 +233,31 @@ def _lanes_per_direction(rng: np.random.Generator, stats: WorldStats, minimum: i
     if w.sum() <= 0:
         w[minimum - 1:] = 1
     return int(rng.choice(4, p=w / w.sum())) + 1
+
+
+def braking_start(v: float, a_avg: float, t_stop: float) -> tuple[float, float, float]:
+    """Constant-deceleration stop at ``t_stop`` from cruising speed ``v``, seen from the simulation start.
+
+    Returns (time braking begins, speed at the simulation start, distance from the start
+    position to the stop). Braking that began before the start leaves a lower start speed.
+    """
+    t_brake = t_stop - v / a_avg
+    if t_brake >= T_START:
+        return t_brake, v, v * (t_brake - T_START) + v * v / (2 * a_avg)
+    v_start = a_avg * (t_stop - T_START)
+    return t_brake, v_start, v_start * (t_stop - T_START) / 2
+
+
+def place_before(path: Path, driver: Driver, s_event: float, t_event: float) -> tuple[float, float]:
+    """Start coordinate and speed so that, driving its free-road speed profile, the ego reaches
+    path coordinate ``s_event`` at time ``t_event``: the travel time is the integral of ds / v(s)."""
+    v = np.maximum(speed_profile(path, driver), 0.5)
+    seg = np.diff(path.s) / (0.5 * (v[1:] + v[:-1]))
+    t_from = np.concatenate([[0.0], np.cumsum(seg)])  # time from path start to each vertex
+    t_event_abs = float(np.interp(s_event, path.s, t_from))
+    t0 = t_event_abs - (t_event - T_START)
+    s0 = float(np.interp(t0, t_from, path.s)) if t0 > 0 else float(path.s[0])
+    return s0, float(np.interp(s0, path.s, v))
 
 
 def _ego_start(v_now: float, s_now: float) -> tuple[float, float]:
@@ -258,13 +287,13 @@ def _road_plan(rng, stats, scenario_type: str, *, curved=False, min_lanes=1, cro
     driver, alpha = draw_driver(rng, stats, lane.speed_limit, ego=True)
     v_now = min(driver.v_desired, float(np.sqrt(driver.lateral_accel * m.curve_radius))) * float(
         rng.uniform(0.85, 1.0))
-    # the road reference starts at x = -200, the arc (curve family) at x = 0
+    # the road reference starts at x = -ROAD_START, the arc (curve family) at x = 0
     if curved:
-        s_now = 200.0 - v_now * float(rng.uniform(-1.0, 1.5))
+        s_now = maps.ROAD_START - v_now * float(rng.uniform(-1.0, 1.5))
     elif crosswalk_at is not None:
-        s_now = 200.0 + crosswalk_at - EGO_FRONT - v_now * float(rng.uniform(1.5, 3.5)) - 3.0
+        s_now = maps.ROAD_START + crosswalk_at - EGO_FRONT - v_now * float(rng.uniform(1.5, 3.5)) - 3.0
     else:
-        s_now = float(rng.uniform(170.0, 230.0))
+        s_now = maps.ROAD_START + float(rng.uniform(-30.0, 30.0))
     legs, changes, info = [[lane.id]], [], {}
     deadline = np.inf
     frozen: list[Frozen] = []
@@ -306,7 +335,7 @@ def _road_plan(rng, stats, scenario_type: str, *, curved=False, min_lanes=1, cro
         veh_len, veh_w = _vehicle_dims(rng)
         ldriver, _ = draw_driver(rng, stats, lane.speed_limit, ego=False)
         ldriver.jerk = 3.0
-        ldriver.b_comf = 2.5
+        ldriver.b_comf = 2.0
         if rng.random() < 0.5:  # the ego is stopped behind a stopped leader that starts again
             t_go = float(rng.uniform(-1.5, 1.0))
             ego_v_init = 0.0
@@ -315,13 +344,13 @@ def _road_plan(rng, stats, scenario_type: str, *, curved=False, min_lanes=1, cro
             lead_v = 0.0
             info["event"] = "start"
         else:  # the leader brakes to a stop in front of the ego
-            lead_v = ego_v_init
-            gap = ego_v_init * driver.headway + driver.min_gap + 3.0
+            # the leader brakes at a_avg to stop by t_stop (braking may have begun before the window)
+            t_stop = float(rng.uniform(0.0, 2.0))
+            t0, v0, travel = braking_start(ego_v_init, float(rng.uniform(1.1, 1.7)), t_stop)
+            lead_v = ego_v_init = v0
+            gap = v0 * driver.headway + driver.min_gap + 3.0
             lead_u = ego_s_init + EGO_FRONT + gap + veh_len / 2
-            # the leader stops around t_stop; IDM's approach takes about twice the constant-deceleration time
-            t_stop = float(rng.uniform(-0.5, 1.5))
-            t_brake = t_stop - max(lead_v / 2.0, 1.0)
-            stop_u = lead_u + lead_v * (3.0 + t_brake) + lead_v**2 / (2 * 2.0) + veh_len / 2
+            stop_u = lead_u + travel + veh_len / 2
             scripted.append((stop_u, -10.0, float(rng.uniform(6.0, 10.0))))
             info["event"] = "stop"
         keep_out.append((lane.id, ego_s_init - 10, lead_u + 30.0))
@@ -348,7 +377,7 @@ def _road_plan(rng, stats, scenario_type: str, *, curved=False, min_lanes=1, cro
 
 def _lane_heading(m: maps.RoadMap, lane: int, u: float) -> float:
     c = m.lanes[lane].centerline
-    i = int(np.clip(round(u), 1, len(c) - 1))
+    i = int(np.clip(np.searchsorted(cumulative_length(c), u), 1, len(c) - 1))
     d = c[i] - c[i - 1]
     return float(np.arctan2(d[1], d[0]))
 
@@ -382,33 +411,29 @@ def _junction_plan(rng, stats, scenario_type: str, *, movement: str | None, red:
         if rng.random() < 0.5:  # waiting at red, the light turns green
             t_green = float(rng.uniform(-1.0, 1.5))
             plan.offset = (start - t_green) % plan.cycle
-            v_now = 0.0
             s_now = stop_u - EGO_FRONT - float(rng.uniform(1.0, 2.5))
             info["event"] = "start"
             ego_s_init, ego_v_init = s_now, 0.0
-        else:  # approaching, the light turns amber then red: stop by t_stop (about 2 d / v after amber)
+        else:  # approaching, the light turns amber as the ego must begin braking to stop by t_stop
             v = min(driver.v_desired, 12.0) * float(rng.uniform(0.8, 1.0))
-            t_amber = float(rng.uniform(-3.0, -0.5))
-            t_stop = max(float(rng.uniform(1.0, 3.5)), t_amber + v / 2.0)
+            t_stop = float(rng.uniform(1.5, 3.8))
+            a_avg = float(rng.uniform(1.0, 1.6))
+            t_amber = t_stop - v / a_avg
             plan.offset = (start + g - t_amber) % plan.cycle
-            dist_amber = v * (t_stop - t_amber) / 2.0
-            ego_v_init = v
-            ego_s_init = stop_u - EGO_FRONT - 1.0 - dist_amber - v * (t_amber + 3.0)
-            s_now = ego_s_init + 3.0 * v
+            _, ego_v_init, travel = braking_start(v, a_avg, t_stop)
+            ego_s_init = stop_u - EGO_FRONT - 1.0 - travel
+            s_now = ego_s_init + 3.0 * ego_v_init
             info["event"] = "stop"
     else:
         if m.signals is not None:  # keep the ego's approach green around t = 0
             plan = m.signals
             ph = plan.light_phase[conn.light]
-            start = 0.0 if ph == 0 else plan.green[0] + maps.AMBER_S + maps.ALL_RED_S
             plan.green = (max(plan.green[0], 16.0), max(plan.green[1], 16.0))
             start = 0.0 if ph == 0 else plan.green[0] + maps.AMBER_S + maps.ALL_RED_S
             plan.offset = (start + float(rng.uniform(4.0, 8.0))) % plan.cycle
-        v_turn = float(np.sqrt(driver.lateral_accel * 12.0)) if conn.turn != "straight" else driver.v_desired
-        v_now = min(driver.v_desired, 0.5 * (driver.v_desired + v_turn)) * float(rng.uniform(0.8, 1.0))
-        t_event = float(rng.uniform(-1.0, 1.0))
-        s_now = stop_u - v_now * t_event
-        ego_s_init, ego_v_init = _ego_start(v_now, s_now)
+        t_event = float(rng.uniform(-0.5, 1.0))  # the ego enters the junction then
+        ego_s_init, ego_v_init = place_before(build_path(m, legs, []), driver, stop_u, t_event)
+        s_now = stop_u - ego_v_init * t_event
     lights = light_states(m)
     path = build_path(m, legs, [])
     ego = ego_vehicle(path, ego_s_init, ego_v_init, driver)

@@ -74,9 +74,8 @@ def _concat(m: RoadMap, lanes: list[int]) -> np.ndarray:
 
 
 def _project(points: np.ndarray, p: np.ndarray) -> float:
-    """Arclength of the vertex of ``points`` nearest to ``p``."""
-    i = int(np.argmin(np.sum((points - p) ** 2, axis=1)))
-    return float(cumulative_length(points[: i + 1])[-1])
+    """Arclength along the polyline ``points`` of the point nearest to ``p``."""
+    return float(LineString(points).project(shapely.Point(p)))
 
 
 def smoothstep5(x: np.ndarray) -> np.ndarray:
@@ -375,7 +374,7 @@ class Simulator:
             offsets.append(total - p.s[0])
             cum.append(p.s + total - p.s[0])
             xs.append(p.points[:, 0]), ys.append(p.points[:, 1]), hs.append(p.heading)
-            vl.append(_speed_profile(p, v.driver))
+            vl.append(speed_profile(p, v.driver))
             total += p.s[-1] - p.s[0] + 1000.0
         self.offset = np.array(offsets)
         self.cum = np.concatenate(cum)
@@ -401,71 +400,86 @@ class Simulator:
         self.ped_gap = np.array([p.gap_time for p in peds])
         self.ped_t_start = np.array([p.t_start for p in peds])
         self.n_cw = len(scene.roadmap.crosswalks)
+        self.cw_light = np.array([c.light for c in scene.roadmap.crosswalks] + [0], dtype=np.int64)
         self.scripted = [(i, s, t0, t1) for i, v in enumerate(veh) for s, t0, t1 in v.scripted_stops]
 
     # -- one IDM evaluation over all constraints ------------------------------------------
+    def _prepare(self, rec: Records) -> dict:
+        """Per-record constants gathered once per run (the loop then only indexes state)."""
+        f, r = self.front, self.rear
+        return {
+            "f_off": r[rec.f_j] + f[rec.f_i],
+            "s_off": f[rec.s_i] + 0.5, "s_amber": self.amber[rec.s_i],
+            "x_off": f[rec.x_i] + 1.0,
+            "c_fi": f[rec.c_i], "c_fj": f[rec.c_j], "c_clear": -(f[rec.c_j] + r[rec.c_j] + 1.0),
+            "c_stop": rec.c_jstop - f[rec.c_j],
+            "sqrt_ab": 2.0 * np.sqrt(self.a_max * self.b),
+        }
+
     def _accel(self, k: int, s_all: np.ndarray, v_all: np.ndarray, ped_crossing: np.ndarray,
-               rec: Records, movers: np.ndarray) -> np.ndarray:
+               rec: Records, pre: dict, movers: np.ndarray) -> np.ndarray:
         n = self.n
         s, v = s_all[:n], v_all[:n]
         v0 = np.maximum(np.interp(self.offset + s, self.cum, self.vlim), 0.1)
         a_free = self.a_max * (1.0 - (v / v0) ** 4)
-        sqrt_ab = 2.0 * np.sqrt(self.a_max * self.b)
-        worst = np.zeros(n)
-
-        def constrain(idx, gap, v_lead):
-            if idx.size == 0:
-                return
-            vi = v[idx]
-            s_star = self.gap0[idx] + np.maximum(0.0, vi * self.T[idx] + vi * (vi - v_lead) / sqrt_ab[idx])
-            term = -self.a_max[idx] * (s_star / np.maximum(gap, 0.05)) ** 2
-            np.minimum.at(worst, idx, term)
-
-        # follow records
+        idx, gaps, leads = [], [], []
+        # follow records: j ahead on a lane i's path traverses
         if rec.f_i.size:
             sj = s_all[rec.f_j]
-            ok = (sj >= rec.f_aj) & (sj <= rec.f_bj)
             S = sj + rec.f_dk
             si = s[rec.f_i]
-            ok &= (S >= rec.f_ai) & (S <= rec.f_bi) & (S > si)
-            idx = rec.f_i[ok]
-            gap = S[ok] - self.rear[rec.f_j[ok]] - si[ok] - self.front[idx]
-            constrain(idx, gap, v_all[rec.f_j[ok]])
-        # stop lines
+            ok = (sj >= rec.f_aj) & (sj <= rec.f_bj) & (S >= rec.f_ai) & (S <= rec.f_bi) & (S > si)
+            idx.append(rec.f_i[ok])
+            gaps.append((S - si - pre["f_off"])[ok])
+            leads.append(v_all[rec.f_j[ok]])
+        # stop lines: red, or amber while stopping needs less than the driver's threshold;
+        # a vehicle that can no longer stop (over 5 m/s^2 needed) goes through
         if rec.s_i.size:
             state = self.lights[rec.s_light, k]
-            si = s[rec.s_i]
-            dist = rec.s_s - si - self.front[rec.s_i] - 0.5
+            dist = rec.s_s - s[rec.s_i] - pre["s_off"]
             need = v[rec.s_i] ** 2 / (2 * np.maximum(dist, 0.1))
-            stop = (dist > -0.5) & ((state == 2) | ((state == 1) & (need < self.amber[rec.s_i])))
-            # on red, a vehicle that can no longer stop (over 5 m/s^2 needed) goes through
-            stop &= need < 5.0
-            constrain(rec.s_i[stop], dist[stop], 0.0)
-        # crosswalks
+            stop = (dist > -0.5) & ((state == 2) | ((state == 1) & (need < pre["s_amber"]))) & (need < 5.0)
+            idx.append(rec.s_i[stop])
+            gaps.append(dist[stop])
+        # crosswalks with a pedestrian on them
         if rec.x_i.size:
-            si = s[rec.x_i]
-            dist = rec.x_in - si - self.front[rec.x_i] - 1.0
+            dist = rec.x_in - s[rec.x_i] - pre["x_off"]
             need = v[rec.x_i] ** 2 / (2 * np.maximum(dist, 0.1))
             stop = ped_crossing[rec.x_k] & (dist > -0.5) & (need < 6.0)
-            constrain(rec.x_i[stop], dist[stop], 0.0)
-        # crossing conflicts
+            idx.append(rec.x_i[stop])
+            gaps.append(dist[stop])
+        # crossing conflicts: i yields when j arrives first (bias: right of way)
         if rec.c_i.size:
-            si, sj = s[rec.c_i], s_all[rec.c_j]
+            sj = s_all[rec.c_j]
             vi, vj = v[rec.c_i], v_all[rec.c_j]
-            d_i = rec.c_si - si - self.front[rec.c_i]
-            d_j = rec.c_sj - sj - self.front[rec.c_j]
-            j_clear = d_j < -(self.front[rec.c_j] + self.rear[rec.c_j] + 1.0)
-            j_held = (self.lights[rec.c_jlight, k] == 2) & (sj < rec.c_jstop - self.front[rec.c_j])
+            d_i = rec.c_si - s[rec.c_i] - pre["c_fi"]
+            d_j = rec.c_sj - sj - pre["c_fj"]
+            j_held = (self.lights[rec.c_jlight, k] == 2) & (sj < pre["c_stop"])
             t_i = np.maximum(d_i, 0.0) / np.maximum(vi, 1.0)
             t_j = np.maximum(d_j, 0.0) / np.maximum(vj, 1.0)
-            committed = d_i < vi**2 / (2 * 4.0) + 0.5
-            yld = ~j_clear & ~j_held & (d_j < 50.0) & ~committed & (t_j < t_i + rec.c_bias)
-            constrain(rec.c_i[yld], d_i[yld] - 2.0, 0.0)
+            yld = ((d_j >= pre["c_clear"]) & ~j_held & (d_j < 50.0) & (d_i >= vi * vi / 8.0 + 0.5)
+                   & (t_j < t_i + rec.c_bias))
+            idx.append(rec.c_i[yld])
+            gaps.append(d_i[yld] - 2.0)
         # scripted stops (a driver stopping for a pick-up, a parking manoeuvre, ...)
         t = T_START + k * DT
         for i, s_stop, t0, t1 in self.scripted:
             if t0 <= t < t1 and movers[i]:
-                constrain(np.array([i]), np.array([s_stop - s[i] - self.front[i]]), 0.0)
+                idx.append(np.array([i]))
+                gaps.append(np.array([s_stop - s[i] - self.front[i]]))
+        if not idx:
+            return a_free
+        ids = np.concatenate(idx)
+        if ids.size == 0:
+            return a_free
+        gap = np.concatenate(gaps)
+        v_lead = np.zeros(ids.size)
+        if leads:
+            v_lead[: leads[0].size] = leads[0]
+        vi = v[ids]
+        s_star = self.gap0[ids] + np.maximum(0.0, vi * self.T[ids] + vi * (vi - v_lead) / pre["sqrt_ab"][ids])
+        worst = np.zeros(n)
+        np.minimum.at(worst, ids, -self.a_max[ids] * (s_star / np.maximum(gap, 0.05)) ** 2)
         return a_free + worst
 
     def run(self, log: Rollout | None = None, start: int = 0) -> Rollout:
@@ -473,6 +487,7 @@ class Simulator:
         n, steps = self.n, N_STEPS
         only_ego = log is not None
         rec = Records(self.scene, only_ego=only_ego)
+        pre = self._prepare(rec)
         S = np.zeros((n, steps))
         V = np.zeros((n, steps))
         A = np.zeros((n, steps))
@@ -490,46 +505,50 @@ class Simulator:
         movers = np.ones(n, dtype=bool) if log is None else np.arange(n) == 0
         crossing_state = np.zeros(n_p, dtype=bool)
         crossers = self.ped_cw >= 0
+        s_all = np.concatenate([S[:, 0], self.frozen_s])
+        v_all = np.zeros(self.n_all)
+        up_lo, up_hi = self.jerk * 1.6 * DT, self.jerk * DT
         for k in range(k0, steps - 1):
-            s_all = np.concatenate([S[:, k], self.frozen_s])
-            v_all = np.concatenate([V[:, k], np.zeros(len(self.frozen_s))])
+            s_all[:n] = S[:, k]
+            v_all[:n] = V[:, k]
             ped_on = np.zeros(self.n_cw, dtype=bool)
             if n_p:
                 on = crossers & (crossing_state | (PS[:, k] > 0.0)) & (PS[:, k] < self.ped_len)
-                np.logical_or.at(ped_on, self.ped_cw[on], True)
-            acc = self._accel(k, s_all, v_all, ped_on, rec, movers)
+                ped_on[self.ped_cw[on]] = True
+            acc = self._accel(k, s_all, v_all, ped_on, rec, pre, movers)
             a_prev = A[:, k]
-            acc = np.clip(acc, -8.0, self.a_max)
-            acc = np.clip(acc, a_prev - self.jerk * 1.6 * DT, a_prev + self.jerk * DT)
+            acc = np.minimum(np.maximum(acc, -8.0), self.a_max)
+            acc = np.minimum(np.maximum(acc, a_prev - up_lo), a_prev + up_hi)
             v_new = np.maximum(V[:, k] + acc * DT, 0.0)
             acc = (v_new - V[:, k]) / DT
             s_new = S[:, k] + 0.5 * (V[:, k] + v_new) * DT
-            upd = movers
-            S[upd, k + 1], V[upd, k + 1], A[upd, k + 1] = s_new[upd], v_new[upd], acc[upd]
-            if n_p and log is None:
-                self._step_pedestrians(k, PS, PV, crossing_state, S[:, k], V[:, k], rec)
+            if log is None:
+                S[:, k + 1], V[:, k + 1], A[:, k + 1] = s_new, v_new, acc
+                if n_p:
+                    self._step_pedestrians(k, PS, PV, crossing_state, S[:, k], V[:, k], rec)
+            else:
+                S[0, k + 1], V[0, k + 1], A[0, k + 1] = s_new[0], v_new[0], acc[0]
         return Rollout(S, V, A, PS, PV)
 
     def _step_pedestrians(self, k, PS, PV, crossing_state, s, v, rec: Records) -> None:
         walking = self.ped_cw < 0
-        # pedestrians at a curb start crossing when the light allows and traffic is far enough
+        # pedestrians at a curb start crossing when their signal allows and no approaching
+        # vehicle would be unable to stop comfortably (2.5 m/s^2) before the crosswalk
         waiting = ~walking & ~crossing_state & (self.ped_t_start <= T_START + k * DT)
         if waiting.any():
-            cw_light = np.array([c.light for c in self.scene.roadmap.crosswalks], dtype=np.int64)
-            for p in np.flatnonzero(waiting):
-                cw = self.ped_cw[p]
-                if cw_light[cw] and self.lights[cw_light[cw], k] != 2:
-                    continue
-                sel = rec.x_k == cw
-                if sel.any():
-                    i = rec.x_i[sel]
-                    d = rec.x_in[sel] - s[i] - self.front[i]
-                    beyond = rec.x_out[sel] - s[i] + self.rear[i] + 1.0
-                    # pedestrians trust a driver who can still stop comfortably (2.5 m/s^2)
-                    danger = (beyond > 0) & (d < v[i] ** 2 / 5.0 + v[i] * self.ped_gap[p] + 3.0)
-                    if danger.any():
-                        continue
-                crossing_state[p] = True
+            light = self.cw_light[self.ped_cw[waiting]]
+            allowed = (light == 0) | (self.lights[light, k] == 2)
+            if rec.x_i.size:
+                i = rec.x_i
+                d = rec.x_in - s[i] - self.front[i]
+                beyond = rec.x_out - s[i] + self.rear[i] + 1.0
+                reach = v[i] ** 2 / 5.0 + 3.0
+                gap_t = self.ped_gap[waiting]
+                # (waiting pedestrian, record): record on the pedestrian's crosswalk and dangerous
+                danger = ((rec.x_k[None, :] == self.ped_cw[waiting][:, None]) & (beyond > 0)[None, :]
+                          & (d[None, :] < reach[None, :] + v[i][None, :] * gap_t[:, None]))
+                allowed &= ~danger.any(axis=1)
+            crossing_state[np.flatnonzero(waiting)[allowed]] = True
         moving = walking | (crossing_state & (PS[:, k] < self.ped_len))
         PV[:, k + 1] = np.where(moving, self.ped_speed, 0.0)
         PS[:, k + 1] = np.minimum(PS[:, k] + PV[:, k + 1] * DT, self.ped_len)
@@ -553,7 +572,7 @@ class Simulator:
         return out
 
 
-def _speed_profile(path: Path, driver: Driver) -> np.ndarray:
+def speed_profile(path: Path, driver: Driver) -> np.ndarray:
     """Desired speed along a path: capped by curvature, and reachable at b_comf before curves.
 
     The backward pass v_i^2 = min_{j >= i} (v_j^2 + 2 b (s_j - s_i)) is a reversed running minimum.
