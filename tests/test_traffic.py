@@ -99,3 +99,22 @@ def test_lane_change_path_blends_between_lanes():
     assert left.distance(before) < 0.05 and right.distance(after) < 0.05
     assert np.abs(np.diff(path.heading)).max() < 0.05
     assert K_NOW == 30
+
+
+@pytest.mark.parametrize("arms", [(0, 1, 2, 3), (0, 1, 2), (0, 2, 3)])
+def test_connector_turn_labels_match_their_geometry(arms):
+    m = maps.intersection(np.random.default_rng(3), WorldStats(), 2, 1, arms, signalised=False)
+    connectors = [ln for ln in m.lanes if ln.is_connector]
+    assert connectors
+    for ln in connectors:
+        h = np.unwrap(np.arctan2(*np.diff(ln.centerline, axis=0).T[::-1]))
+        turn = h[-1] - h[0]
+        expected = {"left": np.pi / 2, "right": -np.pi / 2, "straight": 0.0}[ln.turn]
+        assert abs(turn - expected) < 0.2, f"connector {ln.id} labelled {ln.turn} turns {np.degrees(turn):.0f} deg"
+        parent = m.lanes[m.parents[ln.id]]
+        group = [x for x in m.lanes if x.road == parent.road]
+        position = group.index(parent)  # 0 = innermost lane
+        if ln.turn == "left":
+            assert position == 0
+        if ln.turn == "right":
+            assert position == len(group) - 1

@@ -211,11 +211,12 @@ class EmbeddedWorld:
         """Classes 1-3 of NAVSIM's BEV map (road, walkways, centerline): the static part."""
         grid, p = self._bev_grid(), self.profile
         canvas = np.zeros((p.bev_height, p.bev_width), np.uint8)
-        rings = _map_rings(plan.scene.roadmap)
-        raster.fill(canvas, grid, rings["road"], origin, 1)
-        raster.fill(canvas, grid, rings["walkways"], origin, 2)
+        geo = _map_rings(plan.scene.roadmap)
+        pix = geo.rings.pixels(grid, origin)
+        raster.fill(canvas, geo.rings.select(pix, "road"), 1)
+        raster.fill(canvas, geo.rings.select(pix, "walkways"), 2)
         thickness = max(int(round(0.5 / p.bev_resolution)), 1)  # 2 px at 0.25 m, as NAVSIM
-        raster.polylines(canvas, grid, rings["centerlines"], origin, 3, thickness)
+        raster.polylines(canvas, geo.rings.select(pix, "centerlines"), 3, thickness)
         return canvas
 
     def bev_semantic(self, map_layers: np.ndarray, agents: Agents, k: int, origin: np.ndarray) -> np.ndarray:
@@ -233,27 +234,28 @@ class EmbeddedWorld:
         """Fixed-size scoring context (docs/contract.md, group ``scene``), independent of the profile."""
         m = plan.scene.roadmap
         g = SCENE_GRID
-        rings = _map_rings(m)
+        geo = _map_rings(m)
+        pix = geo.rings.pixels(g, origin)
         drivable = np.zeros((g.height, g.width), np.uint8)
-        raster.fill(drivable, g, rings["drivable"], origin, 1)
+        raster.fill(drivable, geo.rings.select(pix, "drivable"), 1)
         intersection = np.zeros_like(drivable)
-        raster.fill(intersection, g, rings["intersections"], origin, 1)
-        lane_id = np.zeros((g.height, g.width), np.int32)
-        for lane, ring in zip(rings["lane_ids"], rings["lanes"], strict=True):
-            raster.fill(lane_id, g, [ring], origin, lane + 1)
+        raster.fill(intersection, geo.rings.select(pix, "intersections"), 1)
+        lane_id = np.zeros((g.height, g.width), np.int16)
+        for poly, lane in zip(geo.rings.select(pix, "lanes"), geo.lanes, strict=True):
+            raster.fill(lane_id, [poly], lane + 1)
         # oncoming: lanes running against the route on the roads the route uses
         path = plan.scene.vehicles[0].path
         route_roads = {m.lanes[lane].road for leg in path.legs for lane in leg}
         opposite = {m.opposite_road[r] for r in route_roads if r in m.opposite_road} - route_roads
         oncoming = np.zeros_like(drivable)
-        raster.fill(oncoming, g, [r for lane, r in zip(rings["lane_ids"], rings["lanes"], strict=True)
-                                  if m.lanes[lane].road in opposite], origin, 1)
+        raster.fill(oncoming, geo.rings.select(
+            pix, "lanes", [i for i, lane in enumerate(geo.lanes) if m.lanes[lane].road in opposite]), 1)
         # traffic lights on the route's connectors (NAVSIM scores only on-route red lights)
         light_id = np.zeros_like(drivable)
         route_conn_roads = {m.lanes[lane].road for leg in path.legs for lane in leg if m.lanes[lane].is_connector}
-        for ln, poly in zip(m.lanes, m.lane_polygons, strict=True):
-            if ln.is_connector and ln.light and ln.road in route_conn_roads:
-                raster.fill(light_id, g, raster.polygon_rings([poly]), origin, ln.light)
+        for poly, conn in zip(geo.rings.select(pix, "lit_connectors"), geo.lit_connectors, strict=True):
+            if m.lanes[conn].road in route_conn_roads:
+                raster.fill(light_id, [poly], m.lanes[conn].light)
         light_red = np.zeros((MAX_LIGHTS, HORIZON_STEPS), bool)
         states = plan.scene.light_states[:, K_NOW:K_NOW + HORIZON_STEPS]
         n = min(states.shape[0] - 1, MAX_LIGHTS)
@@ -278,10 +280,10 @@ class EmbeddedWorld:
         out_cls = np.zeros(A, np.int64)
         out_cls[:n_a] = agents.cls[order]
         return {
-            "drivable": drivable.astype(bool),
-            "lane_id": lane_id.astype(np.int16),
-            "intersection": intersection.astype(bool),
-            "oncoming": oncoming.astype(bool),
+            "drivable": drivable.view(bool),  # 0 / 1 bytes: a view, no copy
+            "lane_id": lane_id,
+            "intersection": intersection.view(bool),
+            "oncoming": oncoming.view(bool),
             "light_id": light_id,
             "light_red": light_red,
             "route": route,
@@ -316,27 +318,36 @@ def _route_points(line: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.
     return local, valid
 
 
+@dataclass
+class MapGeometry:
+    rings: raster.RingSet
+    lanes: list[int]  # lane ids of the "lanes" rings
+    lit_connectors: list[int]  # connector ids of the "lit_connectors" rings
+
+
 _RING_CACHE: dict[int, tuple] = {}
 
 
-def _map_rings(m) -> dict:
-    """Map geometry as coordinate rings, computed once per map."""
+def _map_rings(m) -> MapGeometry:
+    """Map geometry as one ring set, built once per map."""
     hit = _RING_CACHE.get(id(m))
     if hit is not None and hit[0] is m:
         return hit[1]
     lanes = [i for i, ln in enumerate(m.lanes) if not ln.is_connector]
-    rings = {
+    lit = [i for i, ln in enumerate(m.lanes) if ln.is_connector and ln.light]
+    rings = raster.RingSet({
         "road": raster.polygon_rings([m.lane_polygons[i] for i in lanes] + m.intersections),
         "walkways": raster.polygon_rings(m.walkways),
         "centerlines": [ln.centerline for ln in m.lanes],
         "drivable": raster.polygon_rings([m.drivable]),
         "intersections": raster.polygon_rings(m.intersections),
         "lanes": [raster.polygon_rings([m.lane_polygons[i]])[0] for i in lanes],
-        "lane_ids": lanes,
-    }
+        "lit_connectors": [raster.polygon_rings([m.lane_polygons[i]])[0] for i in lit],
+    })
+    geo = MapGeometry(rings, lanes, lit)
     _RING_CACHE.clear()
-    _RING_CACHE[id(m)] = (m, rings)
-    return rings
+    _RING_CACHE[id(m)] = (m, geo)
+    return geo
 
 
 __all__ = ["EmbeddedWorld", "EGO_CENTER_SHIFT", "AGENT_CLASSES", "sample_token"]

@@ -24,9 +24,18 @@ def resample(points: np.ndarray, step: float) -> np.ndarray:
     return np.stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])], axis=1)
 
 
+def _central_difference(y: np.ndarray) -> np.ndarray:
+    """Differences along axis 0: central inside, one-sided at the ends (np.gradient's direction)."""
+    d = np.empty_like(y)
+    d[1:-1] = y[2:] - y[:-2]
+    d[0] = y[1] - y[0]
+    d[-1] = y[-1] - y[-2]
+    return d
+
+
 def headings(points: np.ndarray) -> np.ndarray:
     """Tangent heading at each vertex of a (P, 2) polyline."""
-    d = np.gradient(points, axis=0)
+    d = _central_difference(points)
     return np.arctan2(d[:, 1], d[:, 0])
 
 
@@ -48,7 +57,7 @@ def bezier(p0, d0, p3, d3, step: float = 1.0) -> np.ndarray:
     p0, d0, p3, d3 = (np.asarray(v, dtype=float) for v in (p0, d0, p3, d3))
     k = 0.42 * np.hypot(*(p3 - p0))
     p1, p2 = p0 + k * d0, p3 - k * d3
-    t = np.linspace(0, 1, 200)[:, None]
+    t = np.linspace(0, 1, 60)[:, None]
     pts = (1 - t) ** 3 * p0 + 3 * (1 - t) ** 2 * t * p1 + 3 * (1 - t) * t**2 * p2 + t**3 * p3
     return resample(pts, step)
 

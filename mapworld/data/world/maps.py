@@ -241,7 +241,7 @@ def intersection(rng: np.random.Generator, stats, n_main: int, n_cross: int, arm
         for b in arms:
             if a == b:
                 continue
-            turn = {2: "straight", 1: "left", 3: "right"}[(b - a) % 4]
+            turn = {2: "straight", 1: "right", 3: "left"}[(b - a) % 4]  # from arm a, arm a + 1 is on the right
             n_in, n_out = len(incoming[a]), len(outgoing[b])
             if turn == "straight":
                 pairs = [(i, i) for i in range(min(n_in, n_out))]

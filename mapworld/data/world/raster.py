@@ -45,11 +45,32 @@ def polygon_rings(polys) -> list[np.ndarray]:
     return out
 
 
-def fill(canvas: np.ndarray, grid: Grid, rings_global: list[np.ndarray], origin: np.ndarray, value) -> None:
-    if not rings_global:
-        return
-    pts = [grid.pixels(to_local(r, origin)) for r in rings_global]
-    cv2.fillPoly(canvas, pts, value, lineType=cv2.LINE_8, shift=_SHIFT)
+class RingSet:
+    """Named groups of rings / polylines of one map in one array, so one transform serves all."""
+
+    def __init__(self, layers: dict[str, list[np.ndarray]]):
+        parts, self.slices = [], {}
+        n = 0
+        for name, rings in layers.items():
+            self.slices[name] = []
+            for r in rings:
+                parts.append(r)
+                self.slices[name].append((n, n + len(r)))
+                n += len(r)
+        self.points = np.concatenate(parts) if parts else np.zeros((0, 2))
+
+    def pixels(self, grid: Grid, origin: np.ndarray) -> np.ndarray:
+        return grid.pixels(to_local(self.points, origin))
+
+    def select(self, pixels: np.ndarray, name: str, which=None) -> list[np.ndarray]:
+        sl = self.slices[name]
+        return [pixels[a:b] for a, b in (sl if which is None else (sl[i] for i in which))]
+
+
+def fill(canvas: np.ndarray, polys: list[np.ndarray], value) -> None:
+    """Fill polygons given in cv2 pixel coordinates (from :meth:`Grid.pixels`)."""
+    if polys:
+        cv2.fillPoly(canvas, polys, value, lineType=cv2.LINE_8, shift=_SHIFT)
 
 
 def fill_boxes(canvas: np.ndarray, grid: Grid, boxes_local: np.ndarray, value) -> None:
@@ -60,9 +81,6 @@ def fill_boxes(canvas: np.ndarray, grid: Grid, boxes_local: np.ndarray, value) -
     cv2.fillPoly(canvas, list(grid.pixels(c)), value, lineType=cv2.LINE_8, shift=_SHIFT)
 
 
-def polylines(canvas: np.ndarray, grid: Grid, lines_global: list[np.ndarray], origin: np.ndarray, value,
-              thickness: int) -> None:
-    if not lines_global:
-        return
-    pts = [grid.pixels(to_local(line, origin)) for line in lines_global]
-    cv2.polylines(canvas, pts, False, value, thickness=thickness, lineType=cv2.LINE_8, shift=_SHIFT)
+def polylines(canvas: np.ndarray, lines: list[np.ndarray], value, thickness: int) -> None:
+    if lines:
+        cv2.polylines(canvas, lines, False, value, thickness=thickness, lineType=cv2.LINE_8, shift=_SHIFT)

@@ -29,7 +29,7 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString
 
-from .geometry import cumulative_length, headings, resample
+from .geometry import _central_difference, cumulative_length, headings, resample
 from .maps import RoadMap
 
 DT = 0.1
@@ -132,7 +132,7 @@ def _build_path(m: RoadMap, legs: list[list[int]], changes: list[tuple[float, fl
         q = np.stack([np.interp(grid, qs, q[:, 0]), np.interp(grid, qs, q[:, 1])], 1)
         qs = grid
     h = np.unwrap(headings(q))
-    kappa = np.gradient(h, qs) if len(q) > 2 else np.zeros(len(q))
+    kappa = _central_difference(h) / np.maximum(_central_difference(qs), 1e-6) if len(q) > 2 else np.zeros(len(q))
     kappa = np.convolve(np.pad(kappa, 3, mode="edge"), np.ones(7) / 7, mode="valid")
     return Path(points=q, s=qs, heading=h, curvature=kappa, intervals=intervals, legs=legs, changes=list(changes))
 
@@ -211,28 +211,19 @@ class Records:
         m = scene.roadmap
         veh = scene.vehicles
         n = len(veh)
-        lane_occ: dict[int, list[tuple[int, float, float, float]]] = {}
+        occ = []  # (lane, vehicle, a, b, k): vehicle's path s in [a, b] is on lane at coordinate s + k
         for i, v in enumerate(veh):
-            for lane, a, b, k in v.path.intervals:
-                lane_occ.setdefault(lane, []).append((i, a, b, k))
-            for vlane, a, b, k in _virtual_intervals(m, v.path):
-                lane_occ.setdefault(vlane, []).append((i, a, b, k))
-        for f_idx, f in enumerate(scene.frozen):
-            lane_occ.setdefault(f.lane, []).append((n + f_idx, -1e9, 1e9, 0.0))
-        fi, fj, fa_j, fb_j, fdk, fa_i, fb_i = [], [], [], [], [], [], []
-        for occ in lane_occ.values():
-            for i, a_i, b_i, k_i in occ:
-                if i >= n or (only_ego and i != 0):
-                    continue
-                for j, a_j, b_j, k_j in occ:
-                    if j == i:
-                        continue
-                    fi.append(i), fj.append(j), fa_j.append(a_j), fb_j.append(b_j)
-                    fdk.append(k_j - k_i), fa_i.append(a_i), fb_i.append(b_i)
-        self.f_i = np.array(fi, dtype=np.int64)
-        self.f_j = np.array(fj, dtype=np.int64)
-        self.f_aj, self.f_bj = np.array(fa_j), np.array(fb_j)
-        self.f_dk, self.f_ai, self.f_bi = np.array(fdk), np.array(fa_i), np.array(fb_i)
+            occ += [(lane, i, a, b, k) for lane, a, b, k in v.path.intervals]
+            occ += [(vl, i, a, b, k) for vl, a, b, k in _virtual_intervals(m, v.path)]
+        occ += [(f.lane, n + f_idx, -1e9, 1e9, 0.0) for f_idx, f in enumerate(scene.frozen)]
+        o = np.array(occ, dtype=float).reshape(-1, 5)
+        lane, who = o[:, 0], o[:, 1].astype(np.int64)
+        follower = who < n if not only_ego else who == 0
+        pi, pj = np.nonzero((lane[:, None] == lane[None, :]) & (who[:, None] != who[None, :]) & follower[:, None])
+        self.f_i, self.f_j = who[pi], who[pj]
+        self.f_aj, self.f_bj = o[pj, 2], o[pj, 3]
+        self.f_dk = o[pj, 4] - o[pi, 4]
+        self.f_ai, self.f_bi = o[pi, 2], o[pi, 3]
 
         # stop lines (signalised connectors) and crosswalk spans, from lane features
         si, ss, sl = [], [], []
@@ -328,7 +319,14 @@ def _crosswalk_spans(m: RoadMap) -> dict[int, list[tuple[int, float, float]]]:
 
 
 def _crossings(m: RoadMap, la: int, lb: int) -> list[tuple[float, float]]:
-    """Lane coordinates of crossing points of two connectors (shared ends excluded)."""
+    """Lane coordinates of crossing points of two connectors (shared ends excluded), cached per map."""
+    key = ("crossing", la, lb)
+    if key not in m.path_cache:
+        m.path_cache[key] = _find_crossings(m, la, lb)
+    return m.path_cache[key]
+
+
+def _find_crossings(m: RoadMap, la: int, lb: int) -> list[tuple[float, float]]:
     a, b = m.lanes[la], m.lanes[lb]
     if a.successors == b.successors or _parent(m, la) == _parent(m, lb):
         return []  # merging or diverging: handled as following on a virtual shared lane
