@@ -24,6 +24,14 @@ def _bench(args: argparse.Namespace) -> None:
         print_result(bench_data(profile=args.profile, n=args.n, runs=args.runs, seed=args.seed))
 
 
+def _report(args: argparse.Namespace) -> None:
+    from .bench import print_result
+    from .data.world.report import world_report
+
+    print_result(world_report(split=args.split, n=args.n, profile=args.profile, seed=args.seed,
+                              workers=args.workers))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mapworld", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -41,6 +49,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--runs", type=int, default=3)
     b.add_argument("--seed", type=int, default=0)
     b.set_defaults(func=_bench)
+    r = sub.add_parser("report", help="statistics of a world split (scenario mix, events, future spread)")
+    r.add_argument("what", choices=["world"])
+    r.add_argument("--split", default="val", choices=["train", "val", "test", "ood"])
+    r.add_argument("--n", type=int, default=1000)
+    r.add_argument("--profile", default="tiny")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--workers", type=int, default=2)
+    r.set_defaults(func=_report)
     return parser
 
 

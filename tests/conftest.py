@@ -10,6 +10,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 import helpers  # noqa: E402
 
 from mapworld.data.world import EmbeddedWorld, WorldConfig  # noqa: E402
+from mapworld.data.world.report import sample_events  # noqa: E402
 
 CORPUS_SIZE = 1000
 
@@ -28,7 +29,7 @@ def _summarise(index: int) -> dict:
         "alts": [(helpers.overlaps_any_agent(a, sc), helpers.corners_drivable(a, sc), helpers.comfortable(past, a))
                  for a in alts],
         "alt_spread_4s": float(max(np.hypot(*(a[40, :2] - fut[40, :2])) for a in alts)),
-        "events": helpers.events(s),
+        "events": sample_events(s["scene"]),
         "speed": float(s["features"]["ego_status"][4]),
     }
 

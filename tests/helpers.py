@@ -6,7 +6,7 @@ import numpy as np
 import shapely
 
 from mapworld.data.world.generator import SCENE_GRID
-from mapworld.data.world.geometry import box_corners, wrap_angle
+from mapworld.data.world.geometry import box_corners
 from mapworld.data.world.scenarios import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
 from mapworld.metrics.comfort import poses_are_comfortable
 
@@ -49,28 +49,6 @@ def corners_drivable(poses: np.ndarray, scene: dict, tolerance_cells: int = 1) -
 def comfortable(past: np.ndarray, future: np.ndarray) -> bool:
     """NAVSIM comfort over the 10 Hz past (16 poses to t = 0) and the future up to 4 s."""
     return bool(poses_are_comfortable(np.concatenate([past, future[1:41]]), 0.1))
-
-
-def speeds(poses: np.ndarray) -> np.ndarray:
-    return np.hypot(*np.diff(poses[:, :2], axis=0).T) / 0.1
-
-
-def events(sample: dict) -> dict:
-    """Turn (> 30 deg), stop / start (speed crossing 1 m/s) and lane change within 4 s."""
-    sc = sample["scene"]
-    fut = sc["expert_future"][:41]
-    turn = abs(float(wrap_angle(fut[-1, 2] - fut[0, 2]))) > np.radians(30)
-    v = speeds(np.concatenate([sc["ego_past"][-2:-1], fut]))
-    stop = (v[0] >= 1.0 and v.min() < 1.0) or (v[0] < 1.0 and v.max() > 1.0)
-    route = sc["route"][sc["route_valid"]]
-    lateral = []
-    for p in (fut[0], fut[-1]):
-        i = int(np.argmin(np.hypot(*(route[:, :2] - p[:2]).T)))
-        h = route[i, 2]
-        d = p[:2] - route[i, :2]
-        lateral.append(-np.sin(h) * d[0] + np.cos(h) * d[1])
-    lane_change = (not turn) and abs(lateral[1] - lateral[0]) > 2.0
-    return {"turn": bool(turn), "stop_start": bool(stop), "lane_change": bool(lane_change)}
 
 
 def digest(sample: dict) -> str:
