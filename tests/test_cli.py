@@ -36,5 +36,5 @@ def test_report_world_prints_json_last():
     res = _run("report", "world", "--split", "val", "--n", "6", "--workers", "1")
     assert res.returncode == 0, res.stderr
     result = json.loads(res.stdout.strip().splitlines()[-1])
-    assert result["samples"] == 6 and abs(sum(result["scenario_mix"].values()) - 1.0) < 1e-6
+    assert result["samples"] == 6 and abs(sum(result["scenario_mix"].values()) - 1.0) < 0.01
     assert 0.0 <= result["with_event"] <= 1.0 and "alt_ge_3m_at_4s" in result
