@@ -50,3 +50,21 @@ def test_data_module_from_a_config_dict():
     dm = parser.instantiate(cfg).data
     batch = next(iter(dm.val_dataloader()))
     assert batch["targets"]["alt_trajectories"].shape == (2, 2, 8, 3)
+
+
+@pytest.mark.parametrize("name", ["world.yaml", "world_tiny.yaml"])
+def test_shipped_data_configs_build_the_data_module(name):
+    import pathlib
+
+    from jsonargparse import ArgumentParser
+    from lightning import LightningDataModule
+
+    path = pathlib.Path(__file__).parents[1] / "configs" / "data" / name
+    parser = ArgumentParser()
+    parser.add_subclass_arguments(LightningDataModule, "data")
+    dm = parser.instantiate(parser.parse_path(str(path))).data
+    assert isinstance(dm, DrivingDataModule)
+    assert len(dm.dataset("val")) == dm.source.world.val_size
+    if name == "world_tiny.yaml":
+        batch = next(iter(dm.val_dataloader()))
+        validate(batch, Dims(H=32, W=64), evaluation=True, batched=True)

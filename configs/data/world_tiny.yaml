@@ -1,0 +1,15 @@
+# A small embedded world for smoke tests: tiny sensor profile, small splits.
+data:
+  class_path: mapworld.data.datamodule.DrivingDataModule
+  init_args:
+    batch_size: 4
+    num_workers: 0
+    source:
+      class_path: mapworld.data.datamodule.WorldSource
+      init_args:
+        profile: tiny
+        world:
+          train_size: 32
+          val_size: 8
+          test_size: 8
+          ood_size: 8
