@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import sensors
 from ..profiles import SensorProfile, get_profile
 from . import checks, expert, raster
 from .config import SCENARIO_TYPES, SPLITS, WORLD_VERSION, WorldConfig, check_split
@@ -81,9 +82,12 @@ def collect_agents(plan: Plan, sim: Simulator, roll: Rollout) -> Agents:
 class EmbeddedWorld:
     """The procedural driving world; see docs/world.md."""
 
-    def __init__(self, config: WorldConfig | None = None, profile: str | SensorProfile = "default"):
+    def __init__(self, config: WorldConfig | None = None, profile: str | SensorProfile = "default",
+                 sensors: bool = False, future_sensors: bool = False):
         self.config = config or WorldConfig()
         self.profile = get_profile(profile) if isinstance(profile, str) else profile
+        self.sensors = sensors or future_sensors
+        self.future_sensors = future_sensors
         w = self.config.scenario_weights
         self._types = [t for t in SCENARIO_TYPES if w.get(t, 0) > 0]
         p = np.array([w[t] for t in self._types], float)
@@ -123,7 +127,7 @@ class EmbeddedWorld:
         size = self.config.size(split)
         if not 0 <= index < size:
             raise IndexError(f"index {index} out of range for split {split!r} of size {size}")
-        plan, sim, roll, agents, ego, _ = self.draw(split, index)
+        plan, sim, roll, agents, ego, attempt = self.draw(split, index)
         evaluation = split != "train"
         m = plan.scene.roadmap
         origin = ego[K_NOW]
@@ -143,6 +147,12 @@ class EmbeddedWorld:
         future_k = [K_NOW + FRAME_STEPS * (i + 1) for i in range(NUM_TRAJECTORY)]
         bev_map = self.bev_map_layers(plan, origin)
         features = {"ego_status": status(K_NOW), "history": history(K_NOW)}
+        if self.sensors:
+            rig = SensorRig(self, plan, agents, ego, self.rng(split, index, attempt, stream=2))
+            features.update(rig.features(K_NOW, self.rng(split, index, attempt, stream=3)))
+            if self.future_sensors:
+                future = rig.features(K_NOW + FRAME_STEPS, self.rng(split, index, attempt, stream=4))
+                features.update({f"future_{k}": v for k, v in future.items()})
         targets = {
             "trajectory": poses_to_local(ego[future_k], origin).astype(np.float32),
             **self.agent_targets(agents, K_NOW, origin),
@@ -160,6 +170,8 @@ class EmbeddedWorld:
                 "pose": poses_to_local(ego[k_prev], origin).astype(np.float32),
                 "ego_state": expert.ego_state(ego, speed, accel, k_prev),
             }
+            if self.sensors:
+                features["prev"].update(rig.features(k_prev, self.rng(split, index, attempt, stream=5)))
             alts = self.alternatives(split, index, plan, sim, roll, agents, ego)
             targets["alt_trajectories"] = np.stack(
                 [poses_to_local(a[future_k], origin) for a in alts]).astype(np.float32)
@@ -296,6 +308,34 @@ class EmbeddedWorld:
             "ego_past": poses_to_local(ego[K_NOW - PAST_STEPS + 1:K_NOW + 1], origin).astype(np.float32),
             "expert_future": poses_to_local(ego[K_NOW:K_NOW + HORIZON_STEPS], origin).astype(np.float32),
         }
+
+
+class SensorRig:
+    """Camera and LiDAR of one sample: its roadside structures, rendered at any simulated step."""
+
+    def __init__(self, world: EmbeddedWorld, plan: Plan, agents: Agents, ego: np.ndarray,
+                 rng: np.random.Generator):
+        self.profile = world.profile
+        self.plan, self.agents, self.ego = plan, agents, ego
+        self.structures = sensors.roadside_structures(rng, plan.scene.roadmap, ego[K_NOW, :2])
+
+    def prisms(self, k: int) -> sensors.Prisms:
+        a = self.agents
+        return sensors.scene_prisms(a.boxes[k], a.cls, a.valid[k], self.structures,
+                                    self.plan.scene.light_states[:, k], self.ego[k])
+
+    def raw(self, k: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """The stitched camera image (H, W, 3) uint8 and the point cloud (6, N) at step ``k``."""
+        prisms = self.prisms(k)
+        m = self.plan.scene.roadmap
+        image = sensors.render_cameras(self.profile, m, _map_rings(m).rings, self.ego[k], prisms,
+                                       self.profile.ground_texture_res)
+        return image, sensors.cast(prisms, self.profile.lidar, rng)
+
+    def features(self, k: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        image, points = self.raw(k, rng)
+        return {"camera": sensors.camera_feature(image),
+                "lidar": sensors.lidar_histogram(points, self.profile.lidar_pixels_per_meter)}
 
 
 def _local_boxes(agents: Agents, k, origin: np.ndarray) -> np.ndarray:

@@ -85,6 +85,7 @@ class RoadMap:
     parking: list[Polygon] = field(default_factory=list)
     parking_lines: list[np.ndarray] = field(default_factory=list)
     walk_lines: list[np.ndarray] = field(default_factory=list)  # walkway centrelines for pedestrians
+    roadside_lines: list[np.ndarray] = field(default_factory=list)  # outer walkway edges, road on their right
     road_strips: list[Polygon] = field(default_factory=list)  # carriageway of each road, all lanes
     opposite_road: dict[int, int] = field(default_factory=dict)
     signals: SignalPlan | None = None
@@ -160,6 +161,8 @@ def _road_sides(m: RoadMap, rng: np.random.Generator, reference: np.ndarray, hal
         w = float(rng.uniform(2.0, 3.5))
         m.walkways.append(_strip(reference, side * (edge + 0.3), side * (edge + 0.3 + w)))
         m.walk_lines.append(offset(reference, side * (edge + 0.3 + w / 2)))
+        outer = offset(reference, side * (edge + 0.3 + w))
+        m.roadside_lines.append(outer[::-1].copy() if side < 0 else outer)
 
 
 def _midblock_crosswalk(m: RoadMap, reference: np.ndarray, at: float, half_right: float, half_left: float) -> None:
