@@ -7,6 +7,7 @@ import statistics
 import time
 
 import cv2
+import numpy as np
 import torch
 
 from .data.world import EmbeddedWorld, WorldConfig
@@ -19,14 +20,14 @@ def _rate(world: EmbeddedWorld, split: str, start: int, n: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def bench_data(profile: str = "default", n: int = 200, runs: int = 3, seed: int = 0) -> dict:
+def bench_data(profile: str = "default", n: int = 200, runs: int = 3, seed: int = 0, sensors: bool = True) -> dict:
     """Samples per second on one core: training samples and evaluation samples (with K_gt and prev).
 
     Each run draws fresh indices (no run reuses another's samples); the result is the median.
     """
     torch.set_num_threads(1)
     cv2.setNumThreads(1)
-    world = EmbeddedWorld(WorldConfig(seed=seed), profile)
+    world = EmbeddedWorld(WorldConfig(seed=seed), profile, sensors=sensors)
     world.sample("train", 0)  # imports and caches warm
     train = [_rate(world, "train", 1 + r * n, n) for r in range(runs)]
     n_eval = max(n // 4, 1)
@@ -34,6 +35,7 @@ def bench_data(profile: str = "default", n: int = 200, runs: int = 3, seed: int 
     return {
         "benchmark": "data",
         "profile": profile,
+        "sensors": sensors,
         "threads": 1,
         "samples_per_s": round(statistics.median(train), 2),
         "eval_samples_per_s": round(statistics.median(evals), 2),
@@ -48,3 +50,29 @@ def print_result(result: dict) -> None:
     for k, v in result.items():
         print(f"{k}: {v}")
     print(json.dumps(result))
+
+
+def bench_cache(directory: str, n: int = 1000, runs: int = 3) -> dict:
+    """Samples per second read from a feature cache on one core (shards opened and verified first)."""
+    from .data.cache import CachedDataset, CacheSpec, read_index
+    from .data.contract import Dims
+    from .data.profiles import get_profile
+
+    torch.set_num_threads(1)
+    index = read_index(directory)
+    spec = CacheSpec(**{**index["spec"], "groups": tuple(index["spec"]["groups"])})
+    dataset = CachedDataset(directory, spec, Dims.of(get_profile(spec.profile)))
+    n = min(n, len(dataset))
+    order = np.random.default_rng(0).permutation(len(dataset))
+    for s in range(len(dataset.shards)):
+        dataset._shard(s)  # checksums once, as a training run's first epoch does
+    rates = []
+    for r in range(runs):
+        idx = np.roll(order, r * 7)[:n]
+        t0 = time.perf_counter()
+        for i in idx:
+            dataset[int(i)]
+        rates.append(n / (time.perf_counter() - t0))
+    return {"benchmark": "cache", "cache": str(directory), "profile": spec.profile, "threads": 1,
+            "cache_samples_per_s": round(statistics.median(rates), 1), "runs": [round(x, 1) for x in rates],
+            "samples_per_run": n}

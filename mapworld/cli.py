@@ -10,7 +10,7 @@ def _preview(args: argparse.Namespace) -> None:
     from .data.world import EmbeddedWorld, WorldConfig
     from .viz import write_preview
 
-    world = EmbeddedWorld(WorldConfig(seed=args.seed), args.profile)
+    world = EmbeddedWorld(WorldConfig(seed=args.seed), args.profile, sensors=not args.no_sensors)
     sample = world.sample(args.split, args.index)
     write_preview(sample, args.out)
     meta = sample["meta"]
@@ -18,10 +18,41 @@ def _preview(args: argparse.Namespace) -> None:
 
 
 def _bench(args: argparse.Namespace) -> None:
-    from .bench import bench_data, print_result
+    from .bench import bench_cache, bench_data, print_result
 
-    if args.what == "data":
-        print_result(bench_data(profile=args.profile, n=args.n, runs=args.runs, seed=args.seed))
+    if args.from_cache:
+        print_result(bench_cache(args.from_cache, n=args.n * 5, runs=args.runs))
+    else:
+        print_result(bench_data(profile=args.profile, n=args.n, runs=args.runs, seed=args.seed,
+                                sensors=not args.no_sensors))
+
+
+def _world_source(args: argparse.Namespace):
+    from .data.datamodule import WorldSource
+    from .data.world import WorldConfig
+
+    sizes = {f"{args.split}_size": args.size} if args.size is not None else {}
+    return WorldSource(WorldConfig(seed=args.seed, **sizes), args.profile, sensors=args.sensors,
+                       future_sensors=args.future_sensors)
+
+
+def _data(args: argparse.Namespace) -> None:
+    import json
+
+    from .data.cache import verify_cache, write_cache
+
+    if args.action == "cache":
+        source = _world_source(args)
+        groups = tuple(g.strip() for g in args.groups.split(",") if g.strip())
+        unknown = sorted(set(groups) - {"features", "targets", "scene", "meta"})
+        if unknown:
+            raise ValueError(f"--groups: unknown group {unknown[0]!r}; choose from features, targets, scene, meta")
+        spec = source.cache_spec(args.split, groups=groups + (() if "meta" in groups else ("meta",)),
+                                 shard_size=args.shard_size)
+        index = write_cache(source.generator, spec, args.to, workers=args.workers, progress=not args.quiet)
+        print(json.dumps({"index": str(index), **verify_cache(args.to)}))
+    else:
+        print(json.dumps(verify_cache(args.dir)))
 
 
 def _report(args: argparse.Namespace) -> None:
@@ -41,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="preview.png")
     p.add_argument("--profile", default="default")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-sensors", action="store_true", help="skip the camera strip and the LiDAR panel")
     p.set_defaults(func=_preview)
     b = sub.add_parser("bench", help="benchmarks; the last line printed is JSON")
     b.add_argument("what", choices=["data"])
@@ -48,7 +80,27 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--n", type=int, default=200, help="training samples per run")
     b.add_argument("--runs", type=int, default=3)
     b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--no-sensors", action="store_true", help="world, targets and scene context only")
+    b.add_argument("--from-cache", metavar="DIR", help="read rate of a feature cache instead")
     b.set_defaults(func=_bench)
+    d = sub.add_parser("data", help="feature caches: build and verify")
+    dsub = d.add_subparsers(dest="action", required=True)
+    c = dsub.add_parser("cache", help="write a split as checksummed shards (resumable)")
+    c.add_argument("--split", required=True, choices=["train", "val", "test", "ood"])
+    c.add_argument("--to", required=True, metavar="DIR")
+    c.add_argument("--profile", default="default")
+    c.add_argument("--sensors", action=argparse.BooleanOptionalAction, default=True)
+    c.add_argument("--future-sensors", action="store_true")
+    c.add_argument("--groups", default="features,targets,meta", help="comma list of features,targets,scene,meta")
+    c.add_argument("--size", type=int, default=None, help="split size (default: the world config's)")
+    c.add_argument("--shard-size", type=int, default=256)
+    c.add_argument("--workers", type=int, default=2)
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--quiet", action="store_true")
+    v = dsub.add_parser("verify", help="check every shard of a cache against its checksums")
+    v.add_argument("dir")
+    for q in (c, v):
+        q.set_defaults(func=_data)
     r = sub.add_parser("report", help="statistics of a world split (scenario mix, events, future spread)")
     r.add_argument("what", choices=["world"])
     r.add_argument("--split", default="val", choices=["train", "val", "test", "ood"])
@@ -64,7 +116,7 @@ def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
     try:
         args.func(args)
-    except (ValueError, IndexError, OSError) as err:
+    except (ValueError, IndexError, OSError, RuntimeError) as err:
         print(f"mapworld {args.command}: error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
 

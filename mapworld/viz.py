@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .data.world.generator import AGENT_CLASSES, SCENE_GRID
+from .data.world.generator import SCENE_GRID
 from .data.world.geometry import box_corners
 from .data.world.scenarios import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
 
@@ -89,12 +89,36 @@ def bev_panel(sample: dict, height: int) -> np.ndarray:
     return img
 
 
+def lidar_panel(sample: dict, height: int) -> np.ndarray:
+    """TransFuser's LiDAR histogram (what a planner sees), forward up, left on the left."""
+    hist = np.asarray(sample["features"]["lidar"])[0]
+    img = (np.clip(hist, 0, 1) * 255).astype(np.uint8)
+    img = cv2.applyColorMap(cv2.flip(img, -1), cv2.COLORMAP_INFERNO)
+    img = cv2.resize(img, (height, height), interpolation=cv2.INTER_NEAREST)
+    c = height // 2  # the ego at the centre of the +-32 m grid
+    cv2.rectangle(img, (c - 3, c - 6), (c + 3, c + 6), (80, 255, 80), -1)
+    return img
+
+
+def camera_panel(sample: dict, width: int) -> np.ndarray:
+    cam = np.asarray(sample["features"]["camera"]).transpose(1, 2, 0)
+    img = cv2.cvtColor((np.clip(cam, 0, 1) * 255).astype(np.uint8), cv2.COLOR_RGB2BGR)
+    return cv2.resize(img, (width, int(round(width * cam.shape[0] / cam.shape[1]))), interpolation=cv2.INTER_AREA)
+
+
 def render_preview(sample: dict) -> np.ndarray:
-    """A BGR picture: the BEV semantic target (left) and the scoring context (right)."""
+    """A BGR picture: camera strip on top (with sensors); BEV semantic target, LiDAR histogram and the
+    scoring context with logged and alternative futures below."""
     scene = scene_panel(sample)
     bev = bev_panel(sample, scene.shape[0] // 2)
     left = np.zeros((scene.shape[0], bev.shape[1], 3), np.uint8)
     left[: bev.shape[0]] = bev
+    if "lidar" in sample["features"]:
+        lidar = lidar_panel(sample, scene.shape[0] // 2)
+        x0 = left.shape[1] - lidar.shape[1] - 8
+        left[scene.shape[0] - lidar.shape[0]:, x0:x0 + lidar.shape[1]] = lidar
+        cv2.putText(left, "LiDAR (TransFuser feature)", (x0, scene.shape[0] - lidar.shape[0] - 8),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.5, (230, 230, 230), 1, cv2.LINE_AA)
     meta = sample["meta"]
     lines = [f"{meta['split']} {meta['token']}", meta["scenario_type"],
              "cmd " + "LFRU"[int(np.argmax(np.asarray(sample['features']['ego_status'])[:4]))],
@@ -109,8 +133,10 @@ def render_preview(sample: dict) -> np.ndarray:
         y = bev.shape[0] + 28 + 24 * (len(lines) + i)
         cv2.rectangle(left, (8, y - 12), (22, y + 2), colour, -1)
         cv2.putText(left, name, (30, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (230, 230, 230), 1, cv2.LINE_AA)
-    _ = AGENT_CLASSES
-    return np.concatenate([left, scene], axis=1)
+    body = np.concatenate([left, scene], axis=1)
+    if "camera" in sample["features"]:
+        body = np.concatenate([camera_panel(sample, body.shape[1]), body], axis=0)
+    return body
 
 
 def write_preview(sample: dict, path: str) -> None:

@@ -4,8 +4,8 @@ A sample is a dict with four groups: ``features`` (planner inputs), ``targets``
 (supervision), ``scene`` (fixed-size scoring context) and ``meta`` (strings).
 docs/contract.md renders :data:`SPEC` as a table; a test keeps the two in sync.
 Shapes use symbols resolved by :class:`Dims`; ``when`` says which samples carry a key:
-``always``, ``eval`` (val / test / ood samples), ``sensors`` (camera / LiDAR enabled) or
-``future_sensors`` (the frame 0.5 s later, for LAW).
+``always``, ``eval`` (val / test / ood samples), ``sensors`` (camera / LiDAR enabled),
+``eval_sensors`` (both) or ``future_sensors`` (the frame 0.5 s later, for LAW).
 """
 
 from __future__ import annotations
@@ -48,6 +48,16 @@ class Dims:
     L: int = 8  # traffic lights
     P: int = 200  # route points
     T: int = 51  # 10 Hz steps over 0 .. 5 s
+    CH: int = 0  # camera rows (profile)
+    CW: int = 0  # camera columns (profile)
+    LH: int = 0  # LiDAR histogram cells along x (profile)
+    LW: int = 0  # ... along y
+
+    @staticmethod
+    def of(profile, k_gt: int = 6, horizons: int = 2, max_agents: int = 64) -> Dims:
+        return Dims(H=profile.bev_height, W=profile.bev_width, NH=horizons, K=k_gt, A=max_agents,
+                    CH=profile.camera_height, CW=profile.camera_width, LH=profile.lidar_resolution,
+                    LW=profile.lidar_resolution)
 
     def resolve(self, shape: tuple) -> tuple:
         return tuple(getattr(self, d) if isinstance(d, str) else d for d in shape)
@@ -60,15 +70,21 @@ SPEC: tuple[Key, ...] = (
     Key("features", "history", (4, 3), "float32", "always",
         "past rear-axle poses (x, y, heading) at t = -1.5, -1.0, -0.5, 0 s; the last is (0, 0, 0)"),
     Key("features", "camera", (3, "CH", "CW"), "float32", "sensors",
-        "cameras L0, F0, R0 cropped and stitched side by side, values in [0, 1] (sensors issue)"),
-    Key("features", "lidar", ("LC", "LH", "LW"), "float32", "sensors",
-        "LiDAR BEV histogram, counts clipped at 5 / 5 (sensors issue)"),
+        "cameras L0, F0, R0 cropped and stitched side by side (TransFuser), values in [0, 1]"),
+    Key("features", "lidar", (1, "LH", "LW"), "float32", "sensors",
+        "LiDAR histogram over +-32 m above 0.2 m, counts clipped at 5 / 5; axis 1 = x, axis 2 = y"),
+    Key("features", "future_camera", (3, "CH", "CW"), "float32", "future_sensors",
+        "camera of the frame 0.5 s later (LAW's self-supervised target)"),
+    Key("features", "future_lidar", (1, "LH", "LW"), "float32", "future_sensors",
+        "LiDAR feature of the frame 0.5 s later"),
     Key("features", "prev.ego_status", (8,), "float32", "eval", "ego_status of the frame 0.5 s earlier"),
     Key("features", "prev.history", (4, 3), "float32", "eval", "history of the frame 0.5 s earlier, in its own frame"),
     Key("features", "prev.pose", (3,), "float32", "eval", "rear-axle pose of the frame 0.5 s earlier, current frame"),
     Key("features", "prev.ego_state", (11,), "float32", "eval",
         "NAVSIM StateIndex of the earlier frame in its own frame: x, y, heading, vx, vy, ax, ay, steer, "
         "steer rate, yaw rate, yaw acceleration"),
+    Key("features", "prev.camera", (3, "CH", "CW"), "float32", "eval_sensors", "camera of the frame 0.5 s earlier"),
+    Key("features", "prev.lidar", (1, "LH", "LW"), "float32", "eval_sensors", "LiDAR of the frame 0.5 s earlier"),
     # targets
     Key("targets", "trajectory", (8, 3), "float32", "always", "logged expert poses at t = 0.5 ... 4.0 s"),
     Key("targets", "agent_states", (30, 5), "float32", "always",
@@ -110,8 +126,13 @@ _TORCH_DTYPES = {
 
 
 def keys_for(evaluation: bool, sensors: bool = False, future_sensors: bool = False) -> list[Key]:
-    on = {"always"} | ({"eval"} if evaluation else set()) | ({"sensors"} if sensors else set()) | (
-        {"future_sensors"} if future_sensors else set())
+    on = {"always"}
+    if evaluation:
+        on.add("eval")
+    if sensors or future_sensors:
+        on |= {"sensors", "eval_sensors"} if evaluation else {"sensors"}
+    if future_sensors:
+        on.add("future_sensors")
     return [k for k in SPEC if k.when in on]
 
 
@@ -127,13 +148,17 @@ def _get(sample: dict, key: Key):
 
 
 def validate(sample: dict, dims: Dims, evaluation: bool, sensors: bool = False, batched: bool = False,
-             extra_dims: dict | None = None) -> None:
+             extra_dims: dict | None = None, future_sensors: bool = False,
+             groups: tuple[str, ...] = ("features", "targets", "scene", "meta")) -> None:
     """Raise :class:`ContractError` naming the first key with a wrong shape, dtype, NaN or inf.
 
-    Works on one sample (numpy or torch) or, with ``batched``, on a collated batch.
+    Works on one sample (numpy or torch) or, with ``batched``, on a collated batch; ``groups``
+    restricts the check to the groups a sample carries (a cache may hold fewer).
     """
     extra = extra_dims or {}
-    for key in keys_for(evaluation, sensors):
+    for key in keys_for(evaluation, sensors, future_sensors):
+        if key.group not in groups:
+            continue
         value = _get(sample, key)
         if key.dtype == "str":
             ok = isinstance(value, list) and all(isinstance(v, str) for v in value) if batched else isinstance(

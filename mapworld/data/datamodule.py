@@ -13,6 +13,7 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader, Dataset
 
+from .cache import CachedDataset, CacheSpec
 from .contract import ContractError, Dims, collate, to_torch, validate
 from .world.config import WorldConfig, split_identity
 from .world.generator import EmbeddedWorld
@@ -32,13 +33,13 @@ class DataSource(abc.ABC):
 class WorldDataset(Dataset):
     """Samples of one split of the embedded world, validated against the contract."""
 
-    def __init__(self, config: WorldConfig, profile: str, split: str):
-        self.world = EmbeddedWorld(config, profile)
+    def __init__(self, config: WorldConfig, profile: str, split: str, sensors: bool = False,
+                 future_sensors: bool = False):
+        self.world = EmbeddedWorld(config, profile, sensors=sensors, future_sensors=future_sensors)
         self.split = split
         self.evaluation = split != "train"
-        p = self.world.profile
-        self.dims = Dims(H=p.bev_height, W=p.bev_width, NH=len(config.future_bev_horizons), K=config.k_gt,
-                         A=config.max_agents)
+        self.sensors, self.future_sensors = self.world.sensors, future_sensors
+        self.dims = Dims.of(self.world.profile, config.k_gt, len(config.future_bev_horizons), config.max_agents)
         self._len = config.size(split)
 
     def __len__(self) -> int:
@@ -49,22 +50,43 @@ class WorldDataset(Dataset):
             raise IndexError(f"index {index} out of range for split {self.split!r} of size {self._len}")
         sample = self.world.sample(self.split, int(index))
         try:
-            validate(sample, self.dims, evaluation=self.evaluation)
+            validate(sample, self.dims, evaluation=self.evaluation, sensors=self.sensors,
+                     future_sensors=self.future_sensors)
         except ContractError as err:
             raise ContractError(f"sample {self.split}[{index}] ({sample['meta'].get('token')}): {err}") from None
         return to_torch(sample)
 
 
 class WorldSource(DataSource):
-    """The embedded procedural world (docs/world.md)."""
+    """The embedded procedural world (docs/world.md), generated on the fly or read from caches.
 
-    def __init__(self, world: WorldConfig | None = None, profile: str = "default"):
+    ``sensors`` adds camera and LiDAR features (docs/sensors.md), ``future_sensors`` those of
+    the frame 0.5 s later. ``cache`` maps split names to directories written by
+    ``mapworld data cache``; a cache built for another configuration is refused.
+    """
+
+    def __init__(self, world: WorldConfig | None = None, profile: str = "default", sensors: bool = False,
+                 future_sensors: bool = False, cache: dict[str, str] | None = None):
         self.world = world or WorldConfig()
-        EmbeddedWorld(self.world, profile)  # fail fast on a bad profile
+        self.generator = EmbeddedWorld(self.world, profile, sensors, future_sensors)  # fails fast on bad input
         self.profile = profile
+        self.sensors, self.future_sensors = self.generator.sensors, future_sensors
+        self.cache = dict(cache or {})
+        for split in self.cache:
+            self.world.size(split)
 
-    def dataset(self, split: str) -> WorldDataset:
-        return WorldDataset(self.world, self.profile, split)
+    def cache_spec(self, split: str, groups: tuple[str, ...] = ("features", "targets", "meta"),
+                   shard_size: int = 256) -> CacheSpec:
+        return CacheSpec(identity=self.identity(split), split=split, profile=self.profile, sensors=self.sensors,
+                         future_sensors=self.future_sensors, groups=tuple(groups), size=self.world.size(split),
+                         shard_size=shard_size)
+
+    def dataset(self, split: str) -> Dataset:
+        if split in self.cache:
+            dims = Dims.of(self.generator.profile, self.world.k_gt, len(self.world.future_bev_horizons),
+                           self.world.max_agents)
+            return CachedDataset(self.cache[split], self.cache_spec(split), dims)
+        return WorldDataset(self.world, self.profile, split, self.sensors, self.future_sensors)
 
     def identity(self, split: str) -> str:
         return split_identity(self.world, split, self.profile)

@@ -1,0 +1,331 @@
+"""Feature cache: a split written once as checksummed shards, read back bit-identically.
+
+Layout of a cache directory (one split)::
+
+    DIR/index.json              format, split identity, flags, groups, shard list with checksums
+    DIR/shards/shard-00000/     one ``<group>.<key>.npy`` per array key, stacked over the shard's
+                                samples, and ``manifest.json`` (sample range, meta strings, sha256
+                                of every file)
+
+Arrays are stored losslessly in compact dtypes (camera as uint8 x / 255, LiDAR as uint8 counts / 5,
+class maps as uint8) and decoded with the same arithmetic the world uses, so a cached sample
+equals the on-the-fly one bit for bit; encoding refuses any value it could not restore. Each
+shard is built in a temporary directory and renamed into place, so an interrupted run leaves
+no half-written shard and a rerun resumes with the missing ones. Checksums are verified when a
+shard is first opened by a reader and by ``mapworld data verify DIR``, not on every read.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import shutil
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from torch.utils.data import Dataset
+
+from .contract import ContractError, Dims, to_torch, validate
+
+FORMAT = "mapworld-cache-1"
+_SCALED = {"camera": 255.0, "lidar": 5.0}  # float feature = uint8 / scale
+
+
+class CacheError(RuntimeError):
+    """A cache directory is missing, unreadable, corrupted or built for another configuration."""
+
+
+@dataclass(frozen=True)
+class CacheSpec:
+    """What a cache holds; a reader refuses a cache whose spec differs from its configuration."""
+
+    identity: str  # world.config.split_identity
+    split: str
+    profile: str
+    sensors: bool
+    future_sensors: bool
+    groups: tuple[str, ...]
+    size: int
+    shard_size: int
+
+    def rebuild_hint(self, directory) -> str:
+        flags = (" --sensors" if self.sensors else "") + (" --future-sensors" if self.future_sensors else "")
+        return (f"rebuild it with: mapworld data cache --split {self.split} --profile {self.profile}{flags} "
+                f"--groups {','.join(self.groups)} --to {directory}")
+
+
+def _codec(key: str) -> str:
+    leaf = key.rsplit(".", 1)[-1].removeprefix("future_")
+    if leaf in _SCALED:
+        return leaf
+    if leaf in ("bev_semantic", "future_bev_semantic", "agent_class"):
+        return "uint8"
+    return "raw"
+
+
+def encode(key: str, value: np.ndarray) -> np.ndarray:
+    codec = _codec(key)
+    if codec == "raw":
+        return value
+    if codec == "uint8":
+        out = value.astype(np.uint8)
+    else:
+        out = np.rint(value * _SCALED[codec]).astype(np.uint8)
+    if not np.array_equal(decode(key, out), value):
+        raise CacheError(f"cache: {key} holds values the {codec} codec cannot store exactly")
+    return out
+
+
+def decode(key: str, stored: np.ndarray) -> np.ndarray:
+    codec = _codec(key)
+    if codec == "raw":
+        return np.asarray(stored)
+    if codec == "uint8":
+        return np.asarray(stored).astype(np.int64)
+    return np.asarray(stored).astype(np.float32) / np.float32(_SCALED[codec])
+
+
+def _flatten(node: dict, prefix: str = "") -> dict[str, np.ndarray]:
+    out = {}
+    for k, v in node.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _nest(flat: dict) -> dict:
+    out: dict = {}
+    for path, v in flat.items():
+        node = out
+        *parents, leaf = path.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = v
+    return out
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _shard_name(i: int) -> str:
+    return f"shard-{i:05d}"
+
+
+# -- writing ---------------------------------------------------------------------------------
+
+def _build_shard(job) -> dict:
+    world, split, directory, shard, first, count, groups = job
+    final = Path(directory) / "shards" / _shard_name(shard)
+    if (final / "manifest.json").exists():
+        return json.loads((final / "manifest.json").read_text())
+    tmp = Path(directory) / "shards" / f"{_shard_name(shard)}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    arrays: dict[str, list] = {}
+    meta = []
+    for i in range(first, first + count):
+        sample = world.sample(split, i)
+        meta.append(sample["meta"])
+        for key, value in _flatten({g: sample[g] for g in groups if g != "meta"}).items():
+            arrays.setdefault(key, []).append(encode(key, value))
+    files = {}
+    for key, values in arrays.items():
+        path = tmp / f"{key}.npy"
+        np.save(path, np.stack(values))
+        files[path.name] = _sha256(path)
+    manifest = {"shard": shard, "first": first, "count": count, "meta": meta, "files": files}
+    (tmp / "manifest.json").write_text(json.dumps(manifest))
+    os.replace(tmp, final)  # atomic: a shard is there whole or not at all
+    return manifest
+
+
+_WORKER_WORLD = {}
+
+
+def _init_worker(world) -> None:
+    import cv2
+    import torch
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    _WORKER_WORLD["world"] = world
+
+
+def _build_in_worker(job) -> dict:
+    return _build_shard((_WORKER_WORLD["world"], *job))
+
+
+def write_cache(world, spec: CacheSpec, directory, workers: int = 2, progress: bool = True) -> Path:
+    """Write (or resume writing) ``spec.split`` of ``world`` to ``directory``; returns the index path."""
+    directory = Path(directory)
+    (directory / "shards").mkdir(parents=True, exist_ok=True)
+    index_path = directory / "index.json"
+    if index_path.exists():
+        existing = read_index(directory)
+        if existing["spec"] != _spec_dict(spec):
+            raise CacheError(f"cache {directory} was built for another configuration; "
+                             "choose an empty directory or remove it")
+    for stale in (directory / "shards").glob("*.tmp-*"):
+        shutil.rmtree(stale, ignore_errors=True)  # left by an interrupted run
+    jobs = [(spec.split, str(directory), s, first, min(spec.shard_size, spec.size - first), spec.groups)
+            for s, first in enumerate(range(0, spec.size, spec.shard_size))]
+    manifests = []
+    bar = _progress(progress, len(jobs), f"caching {spec.split}")
+    if workers > 1 and len(jobs) > 1:
+        with mp.get_context("fork").Pool(workers, initializer=_init_worker, initargs=(world,)) as pool:
+            for m in pool.imap_unordered(_build_in_worker, jobs):
+                manifests.append(m)
+                bar.advance()
+    else:
+        for job in jobs:
+            manifests.append(_build_shard((world, *job)))
+            bar.advance()
+    bar.close()
+    manifests.sort(key=lambda m: m["shard"])
+    index = {"format": FORMAT, "spec": _spec_dict(spec),
+             "shards": [{"name": _shard_name(m["shard"]), "first": m["first"], "count": m["count"],
+                         "files": m["files"]} for m in manifests]}
+    tmp = directory / f"index.json.tmp-{os.getpid()}"
+    tmp.write_text(json.dumps(index, indent=1))
+    os.replace(tmp, index_path)
+    return index_path
+
+
+class _Bar:
+    def __init__(self, total: int, label: str, enabled: bool):
+        self.progress = None
+        if enabled:
+            from rich.progress import Progress
+
+            self.progress = Progress()
+            self.progress.start()
+            self.task = self.progress.add_task(label, total=total)
+
+    def advance(self) -> None:
+        if self.progress:
+            self.progress.advance(self.task)
+
+    def close(self) -> None:
+        if self.progress:
+            self.progress.stop()
+
+
+def _progress(enabled: bool, total: int, label: str) -> _Bar:
+    return _Bar(total, label, enabled)
+
+
+def _spec_dict(spec: CacheSpec) -> dict:
+    d = asdict(spec)
+    d["groups"] = list(spec.groups)
+    return d
+
+
+# -- reading ---------------------------------------------------------------------------------
+
+def read_index(directory) -> dict:
+    directory = Path(directory)
+    path = directory / "index.json"
+    if not directory.is_dir():
+        raise CacheError(f"cache directory {directory} does not exist or is not a directory")
+    try:
+        index = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CacheError(f"cache {directory}: no index.json (an unfinished or foreign directory); "
+                         "rerun mapworld data cache to finish it") from None
+    except (OSError, ValueError) as err:
+        raise CacheError(f"cache {directory}: cannot read {path.name} ({err})") from None
+    if index.get("format") != FORMAT:
+        raise CacheError(f"cache {directory}: format {index.get('format')!r}, expected {FORMAT!r}")
+    return index
+
+
+def verify_shard(directory, entry: dict, spec: CacheSpec) -> None:
+    """Check one shard's files against the index; raise :class:`CacheError` naming the shard."""
+    shard_dir = Path(directory) / "shards" / entry["name"]
+    for name, digest in entry["files"].items():
+        path = shard_dir / name
+        try:
+            ok = _sha256(path) == digest
+        except OSError as err:
+            raise CacheError(f"cache shard {shard_dir}: cannot read {name} ({err}); "
+                             f"{spec.rebuild_hint(directory)} (delete the shard first)") from None
+        if not ok:
+            raise CacheError(f"cache shard {shard_dir} is corrupted ({name} fails its checksum); delete "
+                             f"{shard_dir} and {spec.rebuild_hint(directory)}")
+
+
+def verify_cache(directory) -> dict:
+    """Verify every shard of a cache; returns a summary, raises :class:`CacheError` on the first bad one."""
+    index = read_index(directory)
+    spec = CacheSpec(**{**index["spec"], "groups": tuple(index["spec"]["groups"])})
+    covered = sum(e["count"] for e in index["shards"])
+    if covered != spec.size:
+        raise CacheError(f"cache {directory}: shards hold {covered} samples, the split has {spec.size}")
+    nbytes = 0
+    for entry in index["shards"]:
+        verify_shard(directory, entry, spec)
+        nbytes += sum((Path(directory) / "shards" / entry["name"] / n).stat().st_size for n in entry["files"])
+    return {"cache": str(directory), "split": spec.split, "identity": spec.identity, "samples": spec.size,
+            "shards": len(index["shards"]), "bytes": nbytes, "bytes_per_sample": round(nbytes / max(spec.size, 1))}
+
+
+class CachedDataset(Dataset):
+    """Samples read from a cache directory; refuses a cache built for another configuration."""
+
+    def __init__(self, directory, expected: CacheSpec, dims: Dims):
+        self.directory = Path(directory)
+        index = read_index(self.directory)
+        stored = index["spec"]
+        want = _spec_dict(expected)
+        mismatch = [k for k in ("identity", "split", "profile", "sensors", "future_sensors", "size")
+                    if stored.get(k) != want[k]]
+        if mismatch:
+            k = mismatch[0]
+            raise CacheError(f"cache {self.directory} holds {k}={stored.get(k)!r} but the data config asks for "
+                             f"{want[k]!r}; {expected.rebuild_hint(self.directory)}")
+        self.spec = CacheSpec(**{**stored, "groups": tuple(stored["groups"])})
+        self.shards = index["shards"]
+        self.dims = dims
+        self._open: dict[int, tuple[dict, list]] = {}
+
+    def __len__(self) -> int:
+        return self.spec.size
+
+    def _shard(self, s: int):
+        if s not in self._open:
+            entry = self.shards[s]
+            verify_shard(self.directory, entry, self.spec)
+            shard_dir = self.directory / "shards" / entry["name"]
+            arrays = {name[:-4]: np.load(shard_dir / name, mmap_mode="r") for name in entry["files"]}
+            meta = json.loads((shard_dir / "manifest.json").read_text())["meta"]
+            self._open[s] = (arrays, meta)
+        return self._open[s]
+
+    def __getitem__(self, index: int) -> dict:
+        if not 0 <= index < self.spec.size:
+            raise IndexError(f"index {index} out of range for cached split {self.spec.split!r} of size "
+                             f"{self.spec.size}")
+        s = index // self.spec.shard_size
+        arrays, meta = self._shard(s)
+        j = index - self.shards[s]["first"]
+        flat = {k: decode(k, np.array(a[j])) for k, a in arrays.items()}
+        sample = _nest(flat)
+        sample["meta"] = meta[j]
+        for group in ("features", "targets", "scene"):
+            sample.setdefault(group, {})
+        try:
+            validate(sample, self.dims, evaluation=self.spec.split != "train", sensors=self.spec.sensors,
+                     future_sensors=self.spec.future_sensors, groups=self.spec.groups)
+        except ContractError as err:
+            raise ContractError(f"cache {self.directory} sample {index}: {err}") from None
+        return to_torch(sample)
