@@ -74,14 +74,12 @@ def views(profile: SensorProfile) -> list[View]:
 # -- ground texture ------------------------------------------------------------------------
 
 def _dashes(line: np.ndarray, on: float = 3.0, off: float = 6.0) -> list[np.ndarray]:
+    """A dashed line as short 3-point polylines: ``on`` metres drawn, ``off`` metres gap."""
     cum = cumulative_length(line)
-    out = []
-    s = 0.0
-    while s < cum[-1]:
-        seg = np.linspace(s, min(s + on, cum[-1]), 3)
-        out.append(np.stack([np.interp(seg, cum, line[:, 0]), np.interp(seg, cum, line[:, 1])], 1))
-        s += on + off
-    return out
+    start = np.arange(0.0, cum[-1], on + off)
+    s = np.minimum(start[:, None] + np.array([0.0, on / 2, on])[None, :], cum[-1])
+    pts = np.stack([np.interp(s, cum, line[:, 0]), np.interp(s, cum, line[:, 1])], -1)
+    return list(pts)
 
 
 def map_markings(m: maps.RoadMap) -> RingSet:
