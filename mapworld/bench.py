@@ -6,7 +6,6 @@ import json
 import statistics
 import time
 
-import cv2
 import numpy as np
 import torch
 
@@ -25,8 +24,7 @@ def bench_data(profile: str = "default", n: int = 200, runs: int = 3, seed: int 
 
     Each run draws fresh indices (no run reuses another's samples); the result is the median.
     """
-    torch.set_num_threads(1)
-    cv2.setNumThreads(1)
+    torch.set_num_threads(1)  # OpenCV runs on one thread already (mapworld.data.world.raster)
     world = EmbeddedWorld(WorldConfig(seed=seed), profile, sensors=sensors)
     world.sample("train", 0)  # imports and caches warm
     train = [_rate(world, "train", 1 + r * n, n) for r in range(runs)]

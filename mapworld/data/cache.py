@@ -153,11 +153,9 @@ _WORKER_WORLD = {}
 
 
 def _init_worker(world) -> None:
-    import cv2
     import torch
 
     torch.set_num_threads(1)
-    cv2.setNumThreads(1)
     _WORKER_WORLD["world"] = world
 
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import abc
 
-import cv2
 import lightning as L
 import torch
 from torch.utils.data import DataLoader, Dataset
@@ -93,9 +92,9 @@ class WorldSource(DataSource):
 
 
 def _worker_init(_: int) -> None:
-    # samples do not depend on worker seeds; keep each worker on one thread
+    # samples do not depend on worker seeds; keep each worker on one thread (OpenCV already is:
+    # mapworld.data.world.raster sets it at import, since its pool does not survive fork)
     torch.set_num_threads(1)
-    cv2.setNumThreads(1)
 
 
 class DrivingDataModule(L.LightningDataModule):

@@ -15,6 +15,10 @@ import shapely
 
 from .geometry import box_corners, to_local
 
+# Our rasters and renders are small, so OpenCV's thread pool only adds contention with data-loader
+# workers; and a pool started before a fork deadlocks cv2.setNumThreads in the child. One thread.
+cv2.setNumThreads(1)
+
 BEV_CLASSES = ("background", "road", "walkways", "centerline", "static_objects", "vehicles", "pedestrians")
 _SHIFT = 2  # sub-pixel bits for cv2 drawing
 
