@@ -239,8 +239,15 @@ class Records:
                 for cw, u_in, u_out in cw_spans.get(lane, ()):
                     if a <= u_in - k:
                         xi.append(i), xk.append(cw), xin.append(u_in - k), xout.append(u_out - k)
+        # a stop line whose light stays green over the whole window can never stop anyone
+        never_stops = ~(scene.light_states != 0).any(axis=1)
+        keep = [i for i, light in enumerate(sl) if not never_stops[light]]
+        si, ss, sl = [si[i] for i in keep], [ss[i] for i in keep], [sl[i] for i in keep]
         self.s_i, self.s_s, self.s_light = np.array(si, np.int64), np.array(ss), np.array(sl, np.int64)
         # one crosswalk may be listed twice for a path (lane and its connector): keep unique
+        crossed = {p.crosswalk for p in scene.pedestrians if p.crosswalk >= 0}
+        keep = [i for i, k in enumerate(xk) if k in crossed]  # nobody ever crosses the others
+        xi, xk, xin, xout = ([arr[i] for i in keep] for arr in (xi, xk, xin, xout))
         if xi:
             uniq = np.unique(np.stack([xi, xk, np.round(xin, 1)], 1), axis=0, return_index=True)[1]
             xi, xk, xin, xout = (np.asarray(arr)[uniq] for arr in (xi, xk, xin, xout))
