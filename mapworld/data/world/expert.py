@@ -94,24 +94,28 @@ def alternative_futures(rng: np.random.Generator, plan: Plan, sim: Simulator, lo
                         count: int, is_valid) -> list[np.ndarray]:
     """Up to ``count`` alternative ego pose sequences (T, 3) sharing the logged past.
 
-    ``is_valid(poses)`` applies the same collision / drivable-area / comfort checks as the
-    logged expert; at most ``4 * count`` candidates are simulated.
+    Candidates are simulated ``count`` at a time in one batched run (the alternative egos do
+    not see each other; other agents replay ``log``); ``is_valid(poses)`` applies the same
+    collision / drivable-area / comfort checks as the logged expert; at most ``4 * count``
+    candidates are drawn.
     """
     s_now, v_now = float(log.s[0, K_NOW]), float(log.v[0, K_NOW])
     m = plan.scene.roadmap
+    old = plan.scene.vehicles[0]
     out = []
-    for _ in range(4 * count):
-        if len(out) == count:
-            break
-        intent = redraw_intent(rng, plan, stats, s_now, v_now)
-        driver, _ = draw_driver(rng, stats, intent.speed_limit, ego=True, alpha=intent.alpha)
-        old = plan.scene.vehicles[0]
-        path = old.path if intent.changes == plan.intent.changes else build_path(m, intent.legs, intent.changes)
+    for _ in range(4):
+        egos = []
+        for _ in range(count):
+            intent = redraw_intent(rng, plan, stats, s_now, v_now)
+            driver, _ = draw_driver(rng, stats, intent.speed_limit, ego=True, alpha=intent.alpha)
+            path = old.path if intent.changes == plan.intent.changes else build_path(m, intent.legs, intent.changes)
+            egos.append(ego_vehicle(path, old.s0, old.v0, driver))
         scene = copy.copy(plan.scene)
-        scene.vehicles = [ego_vehicle(path, old.s0, old.v0, driver)] + plan.scene.vehicles[1:]
-        alt_sim = Simulator(scene)
-        roll = alt_sim.run(log=log, start=K_NOW)
-        poses = alt_sim.vehicle_poses(roll.s[:1])[0]
-        if is_valid(poses, roll):
-            out.append((poses, roll))
-    return out
+        scene.vehicles = egos + plan.scene.vehicles[1:]
+        batch_sim = Simulator(scene)
+        roll = batch_sim.run(log=log, start=K_NOW, egos=count)
+        poses = batch_sim.vehicle_poses(roll.s[:count])
+        out += [p for p in poses if is_valid(p)]
+        if len(out) >= count:
+            break
+    return out[:count]

@@ -191,11 +191,10 @@ class EmbeddedWorld:
         rng = self.rng(split, index, 0, stream=1)
         stats = self.config.stats_for(split)
 
-        def valid(poses, _roll):
+        def valid(poses):
             return self.expert_is_valid(plan, poses, agents, start=K_NOW)
 
-        found = expert.alternative_futures(rng, plan, sim, roll, stats, self.config.k_gt, valid)
-        futures = [p for p, _ in found] or [ego]
+        futures = expert.alternative_futures(rng, plan, sim, roll, stats, self.config.k_gt, valid) or [ego]
         return [futures[i % len(futures)] for i in range(self.config.k_gt)]
 
     # -- targets ------------------------------------------------------------------------------

@@ -49,7 +49,7 @@ class Path:
     """A drivable path: lane legs joined by lane changes, sampled every metre."""
 
     points: np.ndarray  # (P, 2)
-    s: np.ndarray  # (P,) path coordinate (nominal: lane arclength, lane changes blended)
+    s: np.ndarray  # (P,) path coordinate on the integer grid 0, 1, 2, ... m (lane arclength, changes blended)
     heading: np.ndarray  # (P,) unwrapped
     curvature: np.ndarray  # (P,)
     intervals: list[tuple[int, float, float, float]]  # (lane, a, b, k): s in [a, b] is lane coord s + k
@@ -207,8 +207,11 @@ class Rollout:
 class Records:
     """Flat interaction records for a scene (see module docstring)."""
 
-    def __init__(self, scene: Scene, only_ego: bool = False):
+    def __init__(self, scene: Scene, replay_egos: int = 0):
+        """``replay_egos`` > 0: records only for the first ``replay_egos`` vehicles (alternative egos,
+        independent of each other) against the others, which replay a log."""
         m = scene.roadmap
+        e = replay_egos
         veh = scene.vehicles
         n = len(veh)
         occ = []  # (lane, vehicle, a, b, k): vehicle's path s in [a, b] is on lane at coordinate s + k
@@ -218,8 +221,10 @@ class Records:
         occ += [(f.lane, n + f_idx, -1e9, 1e9, 0.0) for f_idx, f in enumerate(scene.frozen)]
         o = np.array(occ, dtype=float).reshape(-1, 5)
         lane, who = o[:, 0], o[:, 1].astype(np.int64)
-        follower = who < n if not only_ego else who == 0
-        pi, pj = np.nonzero((lane[:, None] == lane[None, :]) & (who[:, None] != who[None, :]) & follower[:, None])
+        follower = who < n if not e else who < e
+        leader = np.ones_like(follower) if not e else who >= e  # ego copies never see each other
+        pi, pj = np.nonzero((lane[:, None] == lane[None, :]) & (who[:, None] != who[None, :]) & follower[:, None]
+                            & leader[None, :])
         self.f_i, self.f_j = who[pi], who[pj]
         self.f_aj, self.f_bj = o[pj, 2], o[pj, 3]
         self.f_dk = o[pj, 4] - o[pi, 4]
@@ -230,7 +235,7 @@ class Records:
         xi, xk, xin, xout = [], [], [], []
         cw_spans = _crosswalk_spans(m)
         for i, v in enumerate(veh):
-            if only_ego and i != 0:
+            if e and i >= e:
                 continue
             for lane, a, _b, k in v.path.intervals:
                 ln = m.lanes[lane]
@@ -270,12 +275,13 @@ class Records:
                         for j, k_j in conn_use[lb]:
                             if i == j:
                                 continue
-                            scale = veh[0].driver.gap_bias if 0 in (i, j) else 1.0
+                            ego = i if i < max(e, 1) else j if j < max(e, 1) else None
+                            scale = veh[ego].driver.gap_bias if ego is not None else 1.0
                             for (p, kp, up, q, kq, uq, bb, lq) in (
                                 (i, k_i, ua, j, k_j, ub, bias * scale, lb),
                                 (j, k_j, ub, i, k_i, ua, -bias * scale, la),
                             ):
-                                if only_ego and p != 0:
+                                if e and (p >= e or q < e):
                                     continue
                                 ci.append(p), cj.append(q), csi.append(up - kp), csj.append(uq - kq)
                                 cb.append(bb), cjl.append(m.lanes[lq].light), cjstop.append(-kq)
@@ -371,17 +377,20 @@ class Simulator:
         self.n = len(veh)
         n_all = self.n + len(scene.frozen)
         # concatenate all paths so one np.interp call serves every vehicle
-        offsets, cum = [], []
+        offsets, cum, bases = [], [], []
         total = 0.0
         xs, ys, hs, vl = [], [], [], []
         for v in veh:
             p = v.path
             offsets.append(total - p.s[0])
+            bases.append(sum(len(x) for x in xs))
             cum.append(p.s + total - p.s[0])
             xs.append(p.points[:, 0]), ys.append(p.points[:, 1]), hs.append(p.heading)
             vl.append(speed_profile(p, v.driver))
             total += p.s[-1] - p.s[0] + 1000.0
         self.offset = np.array(offsets)
+        self.base = np.array(bases, dtype=np.int64)  # first vertex of each path in the concatenation
+        self.npts = np.array([len(v.path.s) for v in veh], dtype=np.int64)
         self.cum = np.concatenate(cum)
         self.px, self.py, self.ph = np.concatenate(xs), np.concatenate(ys), np.concatenate(hs)
         self.vlim = np.concatenate(vl)
@@ -487,11 +496,11 @@ class Simulator:
         np.minimum.at(worst, ids, -self.a_max[ids] * (s_star / np.maximum(gap, 0.05)) ** 2)
         return a_free + worst
 
-    def run(self, log: Rollout | None = None, start: int = 0) -> Rollout:
-        """Simulate all vehicles, or with ``log`` only the ego from step ``start`` (others replayed)."""
+    def run(self, log: Rollout | None = None, start: int = 0, egos: int = 1) -> Rollout:
+        """Simulate all vehicles; or, with ``log``, only the first ``egos`` vehicles (alternative egos that
+        all start from the logged ego's state at step ``start``) while the others replay the log."""
         n, steps = self.n, N_STEPS
-        only_ego = log is not None
-        rec = Records(self.scene, only_ego=only_ego)
+        rec = Records(self.scene, replay_egos=egos if log is not None else 0)
         pre = self._prepare(rec)
         S = np.zeros((n, steps))
         V = np.zeros((n, steps))
@@ -505,9 +514,11 @@ class Simulator:
             PS[:, 0] = [p.s0 for p in self.scene.pedestrians]
             k0 = 0
         else:
-            S[:], V[:], A[:], PS[:], PV[:] = log.s, log.v, log.a, log.ped_s, log.ped_v
+            for mine, logged in ((S, log.s), (V, log.v), (A, log.a)):
+                mine[:egos], mine[egos:] = logged[0], logged[1:]
+            PS[:], PV[:] = log.ped_s, log.ped_v
             k0 = start
-        movers = np.ones(n, dtype=bool) if log is None else np.arange(n) == 0
+        movers = np.ones(n, dtype=bool) if log is None else np.arange(n) < egos
         crossing_state = np.zeros(n_p, dtype=bool)
         crossers = self.ped_cw >= 0
         s_all = np.concatenate([S[:, 0], self.frozen_s])
@@ -532,7 +543,7 @@ class Simulator:
                 if n_p:
                     self._step_pedestrians(k, PS, PV, crossing_state, S[:, k], V[:, k], rec)
             else:
-                S[0, k + 1], V[0, k + 1], A[0, k + 1] = s_new[0], v_new[0], acc[0]
+                S[:egos, k + 1], V[:egos, k + 1], A[:egos, k + 1] = s_new[:egos], v_new[:egos], acc[:egos]
         return Rollout(S, V, A, PS, PV)
 
     def _step_pedestrians(self, k, PS, PV, crossing_state, s, v, rec: Records) -> None:
@@ -560,11 +571,19 @@ class Simulator:
 
     # -- geometry of a rollout ------------------------------------------------------------
     def vehicle_poses(self, S: np.ndarray, first: int = 0) -> np.ndarray:
-        """(n, T, 3) poses of vehicles ``first .. first + n - 1`` (ego: rear axle; others: centre)."""
+        """(n, T, 3) poses of vehicles ``first .. first + n - 1`` (ego: rear axle; others: centre).
+
+        Paths are sampled on the integer grid s = 0, 1, 2, ... m, so interpolation indexes each
+        path in its own coordinate (np.interp's formula, slope * (s - j) + f[j]) and a position
+        never depends on where the path sits in the concatenation: equal paths give equal poses
+        bit for bit, which keeps every alternative future's past identical to the logged one.
+        """
         rows = slice(first, first + len(S))
-        g = self.offset[rows, None] + np.clip(S, None, self.path_end[rows, None])
-        return np.stack([np.interp(g, self.cum, self.px), np.interp(g, self.cum, self.py),
-                         np.interp(g, self.cum, self.ph)], axis=-1)
+        s = np.clip(S, 0.0, self.path_end[rows, None])
+        j = np.minimum(np.floor(s).astype(np.int64), self.npts[rows, None] - 2)
+        frac = s - j
+        g = self.base[rows, None] + j
+        return np.stack([(arr[g + 1] - arr[g]) / 1.0 * frac + arr[g] for arr in (self.px, self.py, self.ph)], -1)
 
     def pedestrian_poses(self, PS: np.ndarray) -> np.ndarray:
         out = np.zeros(PS.shape + (3,))
