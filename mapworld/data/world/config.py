@@ -24,7 +24,6 @@ SCENARIO_TYPES = (
     "curve",
     "cruise",
 )
-MAP_FAMILIES = ("straight", "curve", "intersection4", "intersection_t")
 
 DEFAULT_SCENARIO_WEIGHTS = {
     "intersection_turn": 0.18,

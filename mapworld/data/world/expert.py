@@ -18,7 +18,7 @@ import numpy as np
 
 from .geometry import cumulative_length, to_local
 from .maps import RoadMap
-from .scenarios import EGO_CENTER_SHIFT, EgoIntent, Plan, draw_driver, ego_vehicle
+from .scenarios import EgoIntent, Plan, draw_driver, ego_vehicle
 from .traffic import DT, K_NOW, Rollout, Simulator, build_path
 
 WHEEL_BASE = 3.089  # Pacifica (NAVSIM's get_pacifica_parameters)
@@ -67,10 +67,6 @@ def ego_state(poses: np.ndarray, speed: np.ndarray, accel: np.ndarray, k: int) -
     steer_rate = np.gradient(steer, DT)
     return np.array([0.0, 0.0, 0.0, speed[k], 0.0, accel[k], speed[k] * yaw_rate[k], steer[k], steer_rate[k],
                      yaw_rate[k], yaw_acc[k]], dtype=np.float32)
-
-
-def ego_centre(poses: np.ndarray) -> np.ndarray:
-    return poses[..., :2] + EGO_CENTER_SHIFT * np.stack([np.cos(poses[..., 2]), np.sin(poses[..., 2])], -1)
 
 
 def redraw_intent(rng: np.random.Generator, plan: Plan, stats, s_now: float, v_now: float) -> EgoIntent:

@@ -25,7 +25,6 @@ from .traffic import DT, K_NOW, N_STEPS, Rollout, Simulator, step_index
 
 NUM_HISTORY = 4  # frames at 2 Hz: t = -1.5, -1.0, -0.5, 0
 NUM_TRAJECTORY = 8  # poses at 0.5 ... 4.0 s
-NUM_FUTURE_FRAMES = 10  # NAVSIM scenes hold 10 future frames (5 s)
 FRAME_STEPS = 5  # 2 Hz frames in 10 Hz steps
 MAX_ATTEMPTS = 40
 NUM_TARGET_AGENTS = 30

@@ -268,7 +268,3 @@ def intersection(rng: np.random.Generator, stats, n_main: int, n_cross: int, arm
                                offset=float(rng.uniform(0, 60)),
                                light_phase={k + 1: k % 2 for k in arms})
     return m.finalize()
-
-
-def line_polygon(points: np.ndarray, width: float) -> Polygon:
-    return LineString(points).buffer(width / 2, cap_style="flat")
