@@ -206,15 +206,14 @@ def parked_cars(rng: np.random.Generator, m: maps.RoadMap, centre: np.ndarray) -
     out = []
     for line in m.parking_lines:
         u = float(rng.uniform(0, 8))
-        cum = np.concatenate([[0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+        cum = cumulative_length(line)
         while u < cum[-1] - 3:
             if rng.random() < 0.6:
                 x, y = np.interp(u, cum, line[:, 0]), np.interp(u, cum, line[:, 1])
                 if np.hypot(x - centre[0], y - centre[1]) < 120:
-                    i = min(int(np.searchsorted(cum, u)), len(line) - 1)
-                    j = max(i - 1, 0)
-                    h = float(np.arctan2(*(line[max(i, 1)] - line[max(j, 0) if i else 0])[::-1])) if i else float(
-                        np.arctan2(*(line[1] - line[0])[::-1]))
+                    i = int(np.clip(np.searchsorted(cum, u), 1, len(line) - 1))
+                    d = line[i] - line[i - 1]
+                    h = float(np.arctan2(d[1], d[0]))
                     length, width = _vehicle_dims(rng)
                     out.append([x, y, h, min(length, 5.4), min(width, 2.0), -1])
             u += float(rng.uniform(6.0, 8.5))
