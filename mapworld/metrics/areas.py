@@ -1,0 +1,116 @@
+"""Where the ego is, step by step, read from the scene rasters; and the area-based PDM sub-scores.
+
+Per simulated state the ego's four corners and centre (mapworld's ego box on the rear-axle
+pose) are looked up in the ``scene`` rasters (0.25 m cells; outside the raster counts as
+off-road). Following NAVSIM's ``pdm_scorer`` (reference notes, section 3.2):
+
+* non-drivable: fewer than four corners on drivable cells;
+* multiple lanes: the corners touch two or more lane ids (the raster holds one id per cell,
+  so "no single lane holds all four corners" is implied); junction cells carry no lane id;
+* oncoming: the centre is on a lane that runs against the route (``scene.oncoming``);
+* red light: a corner, the centre or an edge midpoint is on a cell of a route connector whose
+  light is red at that step.
+
+DAC = 0 if non-drivable at any step, else 1. TLC (v2) = 0 if on a red light at any step.
+DDC: the centre's displacement while oncoming (v2: not counted inside junctions), summed
+over a sliding window of 10 steps back (11 states); its maximum m gives 1 if m < 2 m,
+0.5 if m < 6 m, else 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from ..data.world.generator import SCENE_GRID
+from ..data.world.scenarios import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
+from .openloop import box_corners
+from .simulation import HEADING, X, Y
+
+DDC_WINDOW = 10  # steps (1 s at 10 Hz)
+DDC_COMPLIANT, DDC_TOLERATED = 2.0, 6.0  # m
+
+
+@dataclass
+class EgoAreas:
+    """(B, T) boolean masks of where the ego is at each simulated step."""
+
+    non_drivable: torch.Tensor
+    multiple_lanes: torch.Tensor
+    oncoming: torch.Tensor
+    in_intersection: torch.Tensor
+    on_red_light: torch.Tensor
+    centre: torch.Tensor  # (B, T, 2)
+
+
+def ego_points(states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Corners (B, T, 4, 2) and centre (B, T, 2) of the ego box for states (B, T, >=3) at the rear axle."""
+    x, y, h = states[..., X], states[..., Y], states[..., HEADING]
+    corners = box_corners(x, y, h, torch.full_like(x, EGO_LENGTH), torch.full_like(x, EGO_WIDTH), EGO_CENTER_SHIFT)
+    centre = torch.stack([x + EGO_CENTER_SHIFT * torch.cos(h), y + EGO_CENTER_SHIFT * torch.sin(h)], -1)
+    return corners, centre
+
+
+def lookup(raster: torch.Tensor, points: torch.Tensor, outside=0) -> torch.Tensor:
+    """Values of per-scene rasters (B, H, W) at ego-frame points (B, ..., 2); ``outside`` off the grid."""
+    g = SCENE_GRID
+    b = raster.shape[0]
+    row = torch.floor((points[..., 0] - g.x0) / g.res).long()
+    col = torch.floor((points[..., 1] - g.y0) / g.res).long()
+    inside = (row >= 0) & (row < g.height) & (col >= 0) & (col < g.width)
+    flat = raster.reshape(b, -1)
+    idx = (row.clamp(0, g.height - 1) * g.width + col.clamp(0, g.width - 1)).reshape(b, -1)
+    values = torch.gather(flat, 1, idx).reshape(points.shape[:-1])
+    return torch.where(inside, values, torch.as_tensor(outside, dtype=values.dtype, device=values.device))
+
+
+def ego_areas(states: torch.Tensor, scene: dict) -> EgoAreas:
+    """Masks for simulated states (B, T, 11) (T <= 51, step k at k * 0.1 s) of a batch's ``scene``."""
+    corners, centre = ego_points(states)
+    drivable = lookup(scene["drivable"], corners, outside=False)
+    lanes = lookup(scene["lane_id"].long(), corners, outside=0)  # (B, T, 4)
+    distinct = torch.zeros(lanes.shape[:-1], dtype=torch.long, device=lanes.device)
+    for i in range(4):  # number of distinct non-zero ids among the four corners
+        new = lanes[..., i] != 0
+        for j in range(i):
+            new &= lanes[..., i] != lanes[..., j]
+        distinct += new.long()
+    edges = (corners + torch.roll(corners, -1, dims=-2)) / 2
+    probe = torch.cat([corners, edges, centre[..., None, :]], dim=-2)  # (B, T, 9, 2)
+    light = lookup(scene["light_id"].long(), probe, outside=0)  # (B, T, 9)
+    t = states.shape[1]
+    red_table = scene["light_red"][:, :, :t]  # (B, L, T)
+    red_at = torch.gather(red_table.transpose(1, 2), 2, (light - 1).clamp(min=0))  # (B, T, 9)
+    return EgoAreas(
+        non_drivable=~drivable.all(-1),
+        multiple_lanes=distinct >= 2,
+        oncoming=lookup(scene["oncoming"], centre, outside=False),
+        in_intersection=lookup(scene["intersection"], centre, outside=False),
+        on_red_light=((light > 0) & red_at).any(-1),
+        centre=centre,
+    )
+
+
+def drivable_area_compliance(areas: EgoAreas) -> torch.Tensor:
+    """DAC (B,): 0 if any corner leaves the drivable area at any step."""
+    return (~areas.non_drivable.any(-1)).to(areas.centre.dtype)
+
+
+def traffic_light_compliance(areas: EgoAreas) -> torch.Tensor:
+    """TLC (B,), v2: 0 if the ego box meets a red on-route connector at any step."""
+    return (~areas.on_red_light.any(-1)).to(areas.centre.dtype)
+
+
+def driving_direction_compliance(areas: EgoAreas, version: int = 2) -> torch.Tensor:
+    """DDC (B,) from the oncoming progress over a 1 s sliding window (v1 stores it with weight 0)."""
+    step = torch.linalg.vector_norm(torch.diff(areas.centre, dim=1), dim=-1)  # (B, T - 1)
+    counted = areas.oncoming[:, 1:]
+    if version >= 2:
+        counted = counted & ~areas.in_intersection[:, 1:]
+    progress = torch.cat([torch.zeros_like(step[:, :1]), step * counted], dim=1)  # (B, T)
+    csum = torch.cumsum(progress, dim=1)
+    window = csum - torch.cat([torch.zeros_like(csum[:, :DDC_WINDOW]), csum[:, :-DDC_WINDOW]], dim=1)
+    worst = window.max(dim=1).values
+    one = torch.ones_like(worst)
+    return torch.where(worst < DDC_COMPLIANT, one, torch.where(worst < DDC_TOLERATED, 0.5 * one, 0 * one))
