@@ -12,9 +12,9 @@ off-road). Following NAVSIM's ``pdm_scorer`` (reference notes, section 3.2):
   light is red at that step.
 
 DAC = 0 if non-drivable at any step, else 1. TLC (v2) = 0 if on a red light at any step.
-DDC: the centre's displacement while oncoming (v2: not counted inside junctions), summed
-over a sliding window of 10 steps back (11 states); its maximum m gives 1 if m < 2 m,
-0.5 if m < 6 m, else 0.
+DDC: the centre's per-step displacement while oncoming (v2: not counted inside junctions),
+summed over the current and the 10 previous steps (NAVSIM's ``progress[t - 10 : t + 1]``);
+its maximum m over t gives 1 if m < 2 m, 0.5 if m < 6 m, else 0.
 """
 
 from __future__ import annotations
@@ -110,7 +110,9 @@ def driving_direction_compliance(areas: EgoAreas, version: int = 2) -> torch.Ten
         counted = counted & ~areas.in_intersection[:, 1:]
     progress = torch.cat([torch.zeros_like(step[:, :1]), step * counted], dim=1)  # (B, T)
     csum = torch.cumsum(progress, dim=1)
-    window = csum - torch.cat([torch.zeros_like(csum[:, :DDC_WINDOW]), csum[:, :-DDC_WINDOW]], dim=1)
+    # NAVSIM sums progress[t - 10 : t + 1], i.e. the last 11 per-step displacements
+    span = DDC_WINDOW + 1
+    window = csum - torch.cat([torch.zeros_like(csum[:, :span]), csum[:, :-span]], dim=1)[:, : csum.shape[1]]
     worst = window.max(dim=1).values
     one = torch.ones_like(worst)
     return torch.where(worst < DDC_COMPLIANT, one, torch.where(worst < DDC_TOLERATED, 0.5 * one, 0 * one))
