@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
+import torch
 
 from mapworld.data.world.generator import SCENE_GRID
 from mapworld.data.world.geometry import box_corners
@@ -68,3 +69,37 @@ def digest(sample: dict) -> str:
 
     walk(sample)
     return h.hexdigest()
+
+
+# -- hand-built scoring scenes (empty drivable world, one lane id unless split) ----------------
+
+def hand_scene(agents, lanes_split=False):
+    """agents: list of (class, moving, per-step boxes (51, 5) callable of t)."""
+    g = SCENE_GRID
+    a = max(len(agents), 1)
+    boxes = torch.zeros(1, 51, a, 5)
+    valid = torch.zeros(1, 51, a, dtype=torch.bool)
+    moving = torch.zeros(1, 51, a, dtype=torch.bool)
+    cls = torch.zeros(1, a, dtype=torch.int64)
+    for i, (c, mv, box_at) in enumerate(agents):
+        cls[0, i] = c
+        for k in range(51):
+            boxes[0, k, i] = torch.tensor(box_at(k * 0.1), dtype=torch.float32)
+            valid[0, k, i] = True
+            moving[0, k, i] = mv
+    lane = torch.ones(1, g.height, g.width, dtype=torch.int16)
+    if lanes_split:  # lane boundary along y = 0: the ego straddles two lanes
+        lane[0, :, int((0.0 - g.y0) / g.res):] = 2
+    return {"agent_boxes": boxes, "agent_valid": valid, "agent_moving": moving, "agent_class": cls,
+            "drivable": torch.ones(1, g.height, g.width, dtype=torch.bool), "lane_id": lane,
+            "intersection": torch.zeros(1, g.height, g.width, dtype=torch.bool),
+            "oncoming": torch.zeros(1, g.height, g.width, dtype=torch.bool),
+            "light_id": torch.zeros(1, g.height, g.width, dtype=torch.uint8),
+            "light_red": torch.zeros(1, 8, 51, dtype=torch.bool)}
+
+
+def drive(speed, y=-1.75):
+    t = torch.arange(41, dtype=torch.float64) * 0.1
+    s = torch.zeros(1, 41, 11, dtype=torch.float64)
+    s[0, :, 0], s[0, :, 1], s[0, :, 3] = speed * t, y, speed
+    return s

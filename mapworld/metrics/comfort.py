@@ -95,3 +95,9 @@ def poses_are_comfortable(poses: np.ndarray, dt: float) -> np.ndarray:
     """NAVSIM's comfort test on a pose sequence (..., T, 3) sampled every ``dt`` seconds."""
     _, acc = body_kinematics(poses, dt)
     return comfort_checks(poses[..., 2], acc, dt).all(-1)
+
+
+def comfort_score(states) -> np.ndarray:
+    """NAVSIM v1's C (B,) of simulated states (B, T, 11) (NAVSIM ``StateIndex``; rear-axle accelerations)."""
+    x = np.asarray(states.detach().cpu() if hasattr(states, "detach") else states, dtype=np.float64)
+    return comfort_checks(x[..., 2], x[..., 5:7], 0.1).all(-1).astype(np.float64)

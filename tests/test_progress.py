@@ -1,0 +1,50 @@
+"""Centerline progress, lane keeping and v1 comfort on hand-made plans."""
+
+import torch
+from helpers import drive as _drive
+from helpers import hand_scene as _scene
+
+from mapworld.metrics.areas import ego_areas
+from mapworld.metrics.comfort import comfort_score
+from mapworld.metrics.progress import lane_keeping, project, raw_progress
+from mapworld.metrics.simulation import simulate
+
+
+def _with_route(scene, y=-1.75):
+    x = torch.arange(200, dtype=torch.float32) - 20.0
+    scene["route"] = torch.stack([x, torch.full_like(x, y), torch.zeros_like(x)], -1)[None]
+    scene["route_valid"] = torch.ones(1, 200, dtype=torch.bool)
+    return scene
+
+
+def test_projection_and_progress():
+    scene = _with_route(_scene([]))
+    pts = torch.tensor([[[0.0, -1.75], [10.0, 0.25]]], dtype=torch.float64)
+    along, dist = project(pts, scene["route"], scene["route_valid"])
+    assert torch.allclose(along, torch.tensor([[20.0, 30.0]], dtype=torch.float64))
+    assert torch.allclose(dist, torch.tensor([[0.0, 2.0]], dtype=torch.float64))
+    areas = ego_areas(_drive(10.0), scene)
+    assert abs(raw_progress(areas, scene).item() - 40.0) < 1e-6
+    backwards = ego_areas(_drive(-2.0), scene)
+    assert raw_progress(backwards, scene).item() == 0.0
+
+
+def test_lane_keeping_breaks_after_two_seconds_off_the_centerline():
+    scene = _with_route(_scene([]))
+    assert lane_keeping(ego_areas(_drive(10.0), scene), scene).item() == 1.0
+    assert lane_keeping(ego_areas(_drive(10.0, y=-0.75), scene), scene).item() == 0.0  # 1 m off for 4 s
+    brief = _drive(10.0)
+    brief[0, 10:25, 1] += 1.0  # 1 m off for 1.5 s only
+    assert lane_keeping(ego_areas(brief, scene), scene).item() == 1.0
+    scene["intersection"][:] = True  # junction steps never count
+    assert lane_keeping(ego_areas(_drive(10.0, y=-0.75), scene), scene).item() == 1.0
+
+
+def test_harsh_brake_breaks_comfort():
+    t = torch.arange(1, 9, dtype=torch.float64) * 0.5
+    init = torch.zeros(2, 11, dtype=torch.float64)
+    init[:, 3] = 10.0
+    cruise = torch.stack([10 * t, torch.zeros_like(t), torch.zeros_like(t)], -1)
+    brake = torch.stack([torch.clamp(10 * t - 5 * t**2, max=5.0), torch.zeros_like(t), torch.zeros_like(t)], -1)
+    states = simulate(torch.stack([cruise, brake]), init)
+    assert comfort_score(states).tolist() == [1.0, 0.0]
