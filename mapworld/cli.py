@@ -63,6 +63,13 @@ def _report(args: argparse.Namespace) -> None:
                               workers=args.workers))
 
 
+def _score(args: argparse.Namespace) -> None:
+    from .bench import print_result
+    from .metrics.score import score_planner
+
+    print_result(score_planner(args.planner, split=args.split, n=args.n, seed=args.seed))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mapworld", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -109,6 +116,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--workers", type=int, default=2)
     r.set_defaults(func=_report)
+    s = sub.add_parser("score", help="score a reference planner on a split (PDMS v1 and open-loop so far)")
+    s.add_argument("--planner", required=True)
+    s.add_argument("--split", default="val", choices=["train", "val", "test", "ood"])
+    s.add_argument("--n", type=int, default=200)
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(func=_score)
     return parser
 
 

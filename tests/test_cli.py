@@ -38,3 +38,12 @@ def test_report_world_prints_json_last():
     result = json.loads(res.stdout.strip().splitlines()[-1])
     assert result["samples"] == 6 and abs(sum(result["scenario_mix"].values()) - 1.0) < 0.01
     assert 0.0 <= result["with_event"] <= 1.0 and "alt_ge_3m_at_4s" in result
+
+
+def test_score_reference_planner_prints_json_last():
+    res = _run("score", "--planner", "constant_velocity", "--n", "4")
+    assert res.returncode == 0, res.stderr
+    result = json.loads(res.stdout.strip().splitlines()[-1])
+    assert result["samples"] == 4 and 0.0 <= result["pdms"] <= 1.0 and "ol_l2_at_3s" in result
+    res = _run("score", "--planner", "oracle", "--n", "4")
+    assert res.returncode == 2 and "--planner 'oracle'" in res.stderr

@@ -110,6 +110,7 @@ SPEC: tuple[Key, ...] = (
         "0 none, 1 vehicle, 2 pedestrian, 3 bicycle, 4 cone, 5 barrier, 6 czone sign, 7 generic object"),
     Key("scene", "agent_valid", ("T", "A"), "bool", "always", "agent exists at step"),
     Key("scene", "agent_moving", ("T", "A"), "bool", "always", "agent speed > 0.05 m/s at step"),
+    Key("scene", "speed_limit", (1,), "float32", "always", "speed limit of the route lanes (m/s), for PDM-Closed"),
     Key("scene", "ego_state", (11,), "float32", "always", "NAVSIM StateIndex at t = 0 (see prev.ego_state)"),
     Key("scene", "ego_past", (16, 3), "float32", "always", "ego rear-axle poses at 10 Hz, t = -1.5 ... 0 s"),
     Key("scene", "expert_future", ("T", 3), "float32", "always", "logged expert poses at 10 Hz, t = 0 ... 5 s"),

@@ -34,6 +34,12 @@ def _segments(route: torch.Tensor, valid: torch.Tensor):
 
 def project(points: torch.Tensor, route: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Arclength of the nearest centerline point and the distance to it, for points (B, T, 2): (B, T) each."""
+    along, lateral = project_signed(points, route, valid)
+    return along, lateral.abs()
+
+
+def project_signed(points: torch.Tensor, route: torch.Tensor, valid: torch.Tensor):
+    """Arclength along the centerline and signed lateral offset (left positive) of points (B, T, 2)."""
     a, d, length, start, seg_valid = _segments(route.to(points.dtype), valid)
     rel = points[:, :, None, :] - a[:, None]  # (B, T, S, 2)
     denom = (d * d).sum(-1).clamp(min=1e-12)[:, None]
@@ -43,7 +49,9 @@ def project(points: torch.Tensor, route: torch.Tensor, valid: torch.Tensor) -> t
     dist = torch.where(seg_valid[:, None], dist, torch.full_like(dist, float("inf")))
     best = dist.argmin(-1, keepdim=True)
     along = torch.gather(start[:, None].expand_as(dist) + u * length[:, None], -1, best)[..., 0]
-    return along, torch.gather(dist, -1, best)[..., 0]
+    side = torch.sign(d[:, None, :, 0] * rel[..., 1] - d[:, None, :, 1] * rel[..., 0])
+    lateral = torch.gather(dist * torch.where(side == 0, torch.ones_like(side), side), -1, best)[..., 0]
+    return along, lateral
 
 
 def raw_progress(areas: EgoAreas, scene: dict) -> torch.Tensor:

@@ -302,6 +302,7 @@ class EmbeddedWorld:
             "agent_class": out_cls,
             "agent_valid": out_valid,
             "agent_moving": out_moving,
+            "speed_limit": np.array([plan.intent.speed_limit], np.float32),
             "ego_state": expert.ego_state(ego, roll.v[0], roll.a[0], K_NOW),
             "ego_past": poses_to_local(ego[K_NOW - PAST_STEPS + 1:K_NOW + 1], origin).astype(np.float32),
             "expert_future": poses_to_local(ego[K_NOW:K_NOW + HORIZON_STEPS], origin).astype(np.float32),
