@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import torch
 
 from ..data.world.generator import SCENE_GRID
+from ..data.world.geometry import box_corners
 from ..data.world.scenarios import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
-from .openloop import box_corners
 from .simulation import HEADING, X, Y
 
 DDC_WINDOW = 10  # steps (1 s at 10 Hz)

@@ -25,8 +25,9 @@ import math
 
 import torch
 
+from ..data.world.geometry import box_corners
 from .areas import EgoAreas, lookup
-from .openloop import box_corners, boxes_overlap
+from .openloop import boxes_overlap
 from .simulation import HEADING, VX, VY, X, Y
 
 EGO_STOPPED = 5e-2  # m/s, collision classification

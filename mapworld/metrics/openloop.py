@@ -20,6 +20,7 @@ from __future__ import annotations
 import torch
 from torchmetrics import Metric
 
+from ..data.world.geometry import box_corners
 from ..data.world.scenarios import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
 
 DT = 0.5  # s between trajectory poses
@@ -46,18 +47,6 @@ def mean_to(per_step: torch.Tensor, horizon: float) -> torch.Tensor:
     """Mean of the per-step values up to ``horizon`` (ST-P3 / VAD convention), (B,)."""
     x = per_step[:, : _step(horizon)]
     return (x if x.is_floating_point() else x.float()).mean(dim=1)
-
-
-def box_corners(x, y, heading, length, width, shift=0.0) -> torch.Tensor:
-    """(..., 4, 2) corners of oriented boxes; ``shift`` moves the centre forward along the heading."""
-    c, s = torch.cos(heading), torch.sin(heading)
-    cx, cy = x + shift * c, y + shift * s
-    sx = torch.tensor([1.0, -1.0, -1.0, 1.0], dtype=x.dtype, device=x.device)
-    sy = torch.tensor([1.0, 1.0, -1.0, -1.0], dtype=x.dtype, device=x.device)
-    dx = sx * (length / 2)[..., None]
-    dy = sy * (width / 2)[..., None]
-    return torch.stack([cx[..., None] + c[..., None] * dx - s[..., None] * dy,
-                        cy[..., None] + s[..., None] * dx + c[..., None] * dy], dim=-1)
 
 
 def boxes_overlap(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

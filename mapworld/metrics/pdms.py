@@ -19,6 +19,7 @@ import math
 
 import torch
 
+from ..data.world.scenarios import EGO_FRONT, EGO_WIDTH
 from .areas import drivable_area_compliance, ego_areas, ego_points, lookup
 from .collisions import no_at_fault_collisions, time_to_collision
 from .comfort import comfort_score
@@ -29,7 +30,7 @@ PROGRESS_FLOOR = 5.0  # m
 SPEED_FRACTIONS = (0.2, 0.4, 0.6, 0.8, 1.0)
 LATERAL_OFFSETS = (0.0, -1.0, 1.0)
 IDM = {"headway": 1.5, "min_gap": 1.0, "a_max": 1.5, "b": 3.0}
-EGO_FRONT, EGO_HALF_WIDTH = 4.049, 2.297 / 2
+EGO_HALF_WIDTH = EGO_WIDTH / 2
 V1_KEYS = ("v1_nc", "v1_dac", "v1_ep", "v1_ttc", "v1_c", "pdms")
 
 

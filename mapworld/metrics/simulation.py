@@ -27,11 +27,13 @@ from dataclasses import dataclass
 
 import torch
 
+from ..data.world.scenarios import EGO_WHEEL_BASE
+
 X, Y, HEADING, VX, VY, AX, AY, STEER, STEER_RATE, YAW_RATE, YAW_ACCEL = range(11)
 STATE_SIZE = 11
 DT = 0.1
 NUM_STATES = 41  # 0 ... 4 s
-WHEEL_BASE = 3.089  # Pacifica
+WHEEL_BASE = EGO_WHEEL_BASE  # Pacifica
 MAX_STEER = math.pi / 3
 ACCEL_TIME_CONSTANT = 0.2
 STEER_TIME_CONSTANT = 0.05

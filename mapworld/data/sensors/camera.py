@@ -85,8 +85,8 @@ def _dashes(line: np.ndarray, on: float = 3.0, off: float = 6.0) -> list[np.ndar
 def map_markings(m: maps.RoadMap) -> RingSet:
     """Lane markings, crosswalk stripes and parking lanes of a map (global frame), built once per map."""
     key = ("markings",)
-    if key in m.path_cache:
-        return m.path_cache[key]
+    if key in m.derived:
+        return m.derived[key]
     dashed, solid, centre, stripes = [], [], [], []
     roads: dict[int, list[maps.Lane]] = {}
     for ln in m.lanes:
@@ -116,7 +116,7 @@ def map_markings(m: maps.RoadMap) -> RingSet:
                                      p + along * 0.25 + across * 1.4, p - along * 0.25 + across * 1.4]))
     out = RingSet({"dashed": dashed, "solid": solid, "centre": centre, "stripes": stripes,
                    "parking": polygon_rings(m.parking)})
-    m.path_cache[key] = out
+    m.derived[key] = out
     return out
 
 

@@ -18,10 +18,9 @@ import numpy as np
 
 from .geometry import cumulative_length, to_local
 from .maps import RoadMap
-from .scenarios import EgoIntent, Plan, draw_driver, ego_vehicle
+from .scenarios import EGO_WHEEL_BASE, EgoIntent, Plan, draw_driver, ego_vehicle
 from .traffic import DT, K_NOW, Rollout, Simulator, build_path
 
-WHEEL_BASE = 3.089  # Pacifica (NAVSIM's get_pacifica_parameters)
 COMMAND_LOOKAHEAD = 20.0  # m, NAVSIM helpers/driving_command.py
 COMMAND_LATERAL = 2.0  # m
 COMMANDS = ("left", "forward", "right", "unknown")
@@ -30,8 +29,7 @@ COMMANDS = ("left", "forward", "right", "unknown")
 def route_centerline(m: RoadMap, plan: Plan, ego_s: float) -> np.ndarray:
     """Global centerline (P, 2) of the route leg the ego is on at path coordinate ``ego_s``."""
     path = plan.scene.vehicles[0].path
-    pts, _ = path.leg_centerline(m, path.leg_at(ego_s))
-    return pts
+    return path.leg_centerline(m, path.leg_at(ego_s))
 
 
 def driving_command(centerline: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -63,7 +61,7 @@ def ego_state(poses: np.ndarray, speed: np.ndarray, accel: np.ndarray, k: int) -
     yaw_rate = np.gradient(h, DT)
     yaw_acc = np.gradient(yaw_rate, DT)
     curvature = yaw_rate / np.maximum(speed, 0.5)
-    steer = np.arctan(WHEEL_BASE * curvature)
+    steer = np.arctan(EGO_WHEEL_BASE * curvature)
     steer_rate = np.gradient(steer, DT)
     return np.array([0.0, 0.0, 0.0, speed[k], 0.0, accel[k], speed[k] * yaw_rate[k], steer[k], steer_rate[k],
                      yaw_rate[k], yaw_acc[k]], dtype=np.float32)
@@ -86,7 +84,7 @@ def redraw_intent(rng: np.random.Generator, plan: Plan, stats, s_now: float, v_n
     return replace(intent, legs=legs, changes=changes, alpha=alpha)
 
 
-def alternative_futures(rng: np.random.Generator, plan: Plan, sim: Simulator, log: Rollout, stats,
+def alternative_futures(rng: np.random.Generator, plan: Plan, log: Rollout, stats,
                         count: int, is_valid) -> list[np.ndarray]:
     """Up to ``count`` alternative ego pose sequences (T, 3) sharing the logged past.
 

@@ -193,7 +193,7 @@ class EmbeddedWorld:
         def valid(poses):
             return self.expert_is_valid(plan, poses, agents, start=K_NOW)
 
-        futures = expert.alternative_futures(rng, plan, sim, roll, stats, self.config.k_gt, valid) or [ego]
+        futures = expert.alternative_futures(rng, plan, roll, stats, self.config.k_gt, valid) or [ego]
         return [futures[i % len(futures)] for i in range(self.config.k_gt)]
 
     # -- targets ------------------------------------------------------------------------------
@@ -364,14 +364,10 @@ class MapGeometry:
     lit_connectors: list[int]  # connector ids of the "lit_connectors" rings
 
 
-_RING_CACHE: dict[int, tuple] = {}
-
-
 def _map_rings(m) -> MapGeometry:
     """Map geometry as one ring set, built once per map."""
-    hit = _RING_CACHE.get(id(m))
-    if hit is not None and hit[0] is m:
-        return hit[1]
+    if "rings" in m.derived:
+        return m.derived["rings"]
     lanes = [i for i, ln in enumerate(m.lanes) if not ln.is_connector]
     lit = [i for i, ln in enumerate(m.lanes) if ln.is_connector and ln.light]
     rings = raster.RingSet({
@@ -383,10 +379,8 @@ def _map_rings(m) -> MapGeometry:
         "lanes": [raster.polygon_rings([m.lane_polygons[i]])[0] for i in lanes],
         "lit_connectors": [raster.polygon_rings([m.lane_polygons[i]])[0] for i in lit],
     })
-    geo = MapGeometry(rings, lanes, lit)
-    _RING_CACHE.clear()
-    _RING_CACHE[id(m)] = (m, geo)
-    return geo
+    m.derived["rings"] = MapGeometry(rings, lanes, lit)
+    return m.derived["rings"]
 
 
 __all__ = ["EmbeddedWorld", "EGO_CENTER_SHIFT", "AGENT_CLASSES", "sample_token"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:
@@ -75,19 +76,25 @@ def poses_to_local(poses: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return np.concatenate([xy, wrap_angle(poses[..., 2:3] - origin[2])], axis=-1)
 
 
-def box_corners(x, y, heading, length, width, forward_shift=0.0) -> np.ndarray:
+def box_corners(x, y, heading, length, width, forward_shift=0.0):
     """Corners (..., 4, 2) of oriented boxes: front-left, rear-left, rear-right, front-right.
 
-    ``forward_shift`` moves the box centre forward of (x, y) along the heading, for
-    rear-axle references (NAVSIM's ego pose is the rear axle).
+    Counter-clockwise. ``forward_shift`` moves the box centre forward of (x, y) along the
+    heading, for rear-axle references (NAVSIM's ego pose is the rear axle). numpy arrays in,
+    numpy out; torch tensors in (``x`` decides), torch out, so the scorer shares this.
     """
-    x, y, heading, length, width = np.broadcast_arrays(*(np.asarray(v, float) for v in (x, y, heading, length, width)))
-    c, s = np.cos(heading), np.sin(heading)
+    if isinstance(x, torch.Tensor):
+        x, y, heading, length, width = torch.broadcast_tensors(
+            *(torch.as_tensor(v, dtype=x.dtype, device=x.device) for v in (x, y, heading, length, width)))
+        xp, signs = torch, torch.tensor([[1.0, -1.0, -1.0, 1.0], [1.0, 1.0, -1.0, -1.0]], dtype=x.dtype,
+                                        device=x.device)
+    else:
+        x, y, heading, length, width = np.broadcast_arrays(
+            *(np.asarray(v, float) for v in (x, y, heading, length, width)))
+        xp, signs = np, np.array([[1.0, -1.0, -1.0, 1.0], [1.0, 1.0, -1.0, -1.0]])
+    c, s = xp.cos(heading), xp.sin(heading)
     cx, cy = x + forward_shift * c, y + forward_shift * s
-    hl, hw = length / 2, width / 2
-    sx = np.array([1, -1, -1, 1])
-    sy = np.array([1, 1, -1, -1])
-    dx = sx * hl[..., None]
-    dy = sy * hw[..., None]
-    return np.stack([cx[..., None] + c[..., None] * dx - s[..., None] * dy,
-                     cy[..., None] + s[..., None] * dx + c[..., None] * dy], axis=-1)
+    dx = signs[0] * (length / 2)[..., None]
+    dy = signs[1] * (width / 2)[..., None]
+    return xp.stack([cx[..., None] + c[..., None] * dx - s[..., None] * dy,
+                     cy[..., None] + s[..., None] * dx + c[..., None] * dy], -1)

@@ -93,7 +93,7 @@ class RoadMap:
     drivable: shapely.Geometry | None = None
     curve_radius: float = float("inf")
     parents: dict[int, int] = field(default_factory=dict)  # connector -> the lane it leaves
-    path_cache: dict = field(default_factory=dict, repr=False)
+    derived: dict = field(default_factory=dict, repr=False)  # geometry computed from the map, once
     _next_road: int = 0
 
     def new_road(self) -> int:

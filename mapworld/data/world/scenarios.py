@@ -31,6 +31,7 @@ from .traffic import (
 
 # Chrysler Pacifica, NAVSIM's ego (get_pacifica_parameters): rear axle is the reference
 EGO_LENGTH, EGO_WIDTH, EGO_FRONT, EGO_REAR = 5.176, 2.297, 4.049, 1.127
+EGO_WHEEL_BASE = 3.089
 EGO_CENTER_SHIFT = EGO_FRONT - EGO_LENGTH / 2  # rear axle -> box centre, 1.4605 m
 
 

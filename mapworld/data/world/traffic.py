@@ -60,12 +60,12 @@ class Path:
         """Index of the leg (lane sequence) the vehicle counts as being on at ``s``."""
         return sum(1 for s0, length in self.changes if s >= s0 + length / 2)
 
-    def leg_centerline(self, m: RoadMap, leg: int) -> tuple[np.ndarray, float]:
-        """Concatenated centerline of a leg and the path coordinate of its first point."""
-        pts = _concat(m, self.legs[leg])
-        lane0 = self.legs[leg][0]
-        k = next(k for lane, _, _, k in self.intervals if lane == lane0)
-        return pts, -k
+    def leg_centerline(self, m: RoadMap, leg: int) -> np.ndarray:
+        """Concatenated centerline (P, 2) of one leg's lanes, computed once per map."""
+        key = ("leg", tuple(self.legs[leg]))
+        if key not in m.derived:
+            m.derived[key] = _concat(m, self.legs[leg])
+        return m.derived[key]
 
 
 def _concat(m: RoadMap, lanes: list[int]) -> np.ndarray:
@@ -91,9 +91,9 @@ def build_path(m: RoadMap, legs: list[list[int]], changes: list[tuple[float, flo
     """
     assert len(changes) == len(legs) - 1
     key = (tuple(tuple(leg) for leg in legs), tuple(changes))
-    if key not in m.path_cache:  # vehicles in one lane often share a route; paths are read-only
-        m.path_cache[key] = _build_path(m, legs, changes)
-    return m.path_cache[key]
+    if key not in m.derived:  # vehicles in one lane often share a route; paths are read-only
+        m.derived[key] = _build_path(m, legs, changes)
+    return m.derived[key]
 
 
 def _build_path(m: RoadMap, legs: list[list[int]], changes: list[tuple[float, float]]) -> Path:
@@ -305,14 +305,10 @@ def _virtual_intervals(m: RoadMap, path: Path):
             yield (200_000 + ln.successors[0], max(a, b - VIRTUAL_SPAN), b, k - length)
 
 
-_SPAN_CACHE: dict[int, dict] = {}
-
-
 def _crosswalk_spans(m: RoadMap) -> dict[int, list[tuple[int, float, float]]]:
-    """Lane coordinates (u_in, u_out) where each lane crosses each crosswalk."""
-    key = id(m)
-    if key in _SPAN_CACHE and _SPAN_CACHE[key][0] is m:
-        return _SPAN_CACHE[key][1]
+    """Lane coordinates (u_in, u_out) where each lane crosses each crosswalk, computed once per map."""
+    if "crosswalk_spans" in m.derived:
+        return m.derived["crosswalk_spans"]
     spans: dict[int, list] = {}
     if m.crosswalks:
         polys = [c.polygon for c in m.crosswalks]
@@ -326,17 +322,16 @@ def _crosswalk_spans(m: RoadMap) -> dict[int, list[tuple[int, float, float]]]:
             pts = shapely.get_coordinates(inter)
             u = [lines[lane].project(shapely.Point(p)) for p in pts]
             spans.setdefault(lane, []).append((cw, min(u) - 0.5, max(u) + 0.5))
-    _SPAN_CACHE.clear()
-    _SPAN_CACHE[key] = (m, spans)
+    m.derived["crosswalk_spans"] = spans
     return spans
 
 
 def _crossings(m: RoadMap, la: int, lb: int) -> list[tuple[float, float]]:
     """Lane coordinates of crossing points of two connectors (shared ends excluded), cached per map."""
     key = ("crossing", la, lb)
-    if key not in m.path_cache:
-        m.path_cache[key] = _find_crossings(m, la, lb)
-    return m.path_cache[key]
+    if key not in m.derived:
+        m.derived[key] = _find_crossings(m, la, lb)
+    return m.derived[key]
 
 
 def _find_crossings(m: RoadMap, la: int, lb: int) -> list[tuple[float, float]]:
@@ -376,24 +371,13 @@ class Simulator:
         veh = scene.vehicles
         self.n = len(veh)
         n_all = self.n + len(scene.frozen)
-        # concatenate all paths so one np.interp call serves every vehicle
-        offsets, cum, bases = [], [], []
-        total = 0.0
-        xs, ys, hs, vl = [], [], [], []
-        for v in veh:
-            p = v.path
-            offsets.append(total - p.s[0])
-            bases.append(sum(len(x) for x in xs))
-            cum.append(p.s + total - p.s[0])
-            xs.append(p.points[:, 0]), ys.append(p.points[:, 1]), hs.append(p.heading)
-            vl.append(speed_profile(p, v.driver))
-            total += p.s[-1] - p.s[0] + 1000.0
-        self.offset = np.array(offsets)
-        self.base = np.array(bases, dtype=np.int64)  # first vertex of each path in the concatenation
+        # concatenate all paths so one gather serves every vehicle (see _on_paths)
         self.npts = np.array([len(v.path.s) for v in veh], dtype=np.int64)
-        self.cum = np.concatenate(cum)
-        self.px, self.py, self.ph = np.concatenate(xs), np.concatenate(ys), np.concatenate(hs)
-        self.vlim = np.concatenate(vl)
+        self.base = np.concatenate([[0], np.cumsum(self.npts)[:-1]]).astype(np.int64)  # first vertex per path
+        self.px = np.concatenate([v.path.points[:, 0] for v in veh])
+        self.py = np.concatenate([v.path.points[:, 1] for v in veh])
+        self.ph = np.concatenate([v.path.heading for v in veh])
+        self.vlim = np.concatenate([speed_profile(v.path, v.driver) for v in veh])
         self.path_end = np.array([v.path.s[-1] for v in veh])
         d = [v.driver for v in veh]
         self.a_max = np.array([x.a_max for x in d])
@@ -434,7 +418,7 @@ class Simulator:
                rec: Records, pre: dict, movers: np.ndarray) -> np.ndarray:
         n = self.n
         s, v = s_all[:n], v_all[:n]
-        v0 = np.maximum(np.interp(self.offset + s, self.cum, self.vlim), 0.1)
+        v0 = np.maximum(self._on_paths(self.vlim, s[:, None])[:, 0], 0.1)
         a_free = self.a_max * (1.0 - (v / v0) ** 4)
         idx, gaps, leads = [], [], []
         # follow records: j ahead on a lane i's path traverses
@@ -578,12 +562,16 @@ class Simulator:
         never depends on where the path sits in the concatenation: equal paths give equal poses
         bit for bit, which keeps every alternative future's past identical to the logged one.
         """
+        return np.stack([self._on_paths(arr, S, first) for arr in (self.px, self.py, self.ph)], -1)
+
+    def _on_paths(self, values: np.ndarray, S: np.ndarray, first: int = 0) -> np.ndarray:
+        """Per-vertex ``values`` of the concatenated paths interpolated at path coordinates S (n, T)."""
         rows = slice(first, first + len(S))
         s = np.clip(S, 0.0, self.path_end[rows, None])
         j = np.minimum(np.floor(s).astype(np.int64), self.npts[rows, None] - 2)
         frac = s - j
         g = self.base[rows, None] + j
-        return np.stack([(arr[g + 1] - arr[g]) / 1.0 * frac + arr[g] for arr in (self.px, self.py, self.ph)], -1)
+        return (values[g + 1] - values[g]) / 1.0 * frac + values[g]
 
     def pedestrian_poses(self, PS: np.ndarray) -> np.ndarray:
         out = np.zeros(PS.shape + (3,))
