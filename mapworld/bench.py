@@ -62,8 +62,7 @@ def bench_cache(directory: str, n: int = 1000, runs: int = 3) -> dict:
     dataset = CachedDataset(directory, spec, Dims.of(get_profile(spec.profile)))
     n = min(n, len(dataset))
     order = np.random.default_rng(0).permutation(len(dataset))
-    for s in range(len(dataset.shards)):
-        dataset._shard(s)  # checksums once, as a training run's first epoch does
+    dataset.open_shards()  # checksums once, as a training run's first epoch does
     rates = []
     for r in range(runs):
         idx = np.roll(order, r * 7)[:n]

@@ -178,7 +178,7 @@ def write_cache(world, spec: CacheSpec, directory, workers: int = 2, progress: b
     jobs = [(spec.split, str(directory), s, first, min(spec.shard_size, spec.size - first), spec.groups)
             for s, first in enumerate(range(0, spec.size, spec.shard_size))]
     manifests = []
-    bar = _progress(progress, len(jobs), f"caching {spec.split}")
+    bar = _Bar(len(jobs), f"caching {spec.split}", progress)
     if workers > 1 and len(jobs) > 1:
         with mp.get_context("fork").Pool(workers, initializer=_init_worker, initargs=(world,)) as pool:
             for m in pool.imap_unordered(_build_in_worker, jobs):
@@ -216,10 +216,6 @@ class _Bar:
     def close(self) -> None:
         if self.progress:
             self.progress.stop()
-
-
-def _progress(enabled: bool, total: int, label: str) -> _Bar:
-    return _Bar(total, label, enabled)
 
 
 def _spec_dict(spec: CacheSpec) -> dict:
@@ -298,6 +294,11 @@ class CachedDataset(Dataset):
 
     def __len__(self) -> int:
         return self.spec.size
+
+    def open_shards(self) -> None:
+        """Open (and verify) every shard now instead of on first read."""
+        for s in range(len(self.shards)):
+            self._shard(s)
 
     def _shard(self, s: int):
         if s not in self._open:
