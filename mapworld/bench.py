@@ -73,3 +73,48 @@ def bench_cache(directory: str, n: int = 1000, runs: int = 3) -> dict:
     return {"benchmark": "cache", "cache": str(directory), "profile": spec.profile, "threads": 1,
             "cache_samples_per_s": round(statistics.median(rates), 1), "runs": [round(x, 1) for x in rates],
             "samples_per_run": n}
+
+
+def bench_breakdown(profile: str = "default", n: int = 60, seed: int = 0) -> dict:
+    """Milliseconds per training sample spent in each stage of generation, one thread (medians over ``n``)."""
+    from .data import sensors
+    from .data.world import generator as G
+    from .data.world.scenarios import build
+    from .data.world.traffic import Simulator
+
+    torch.set_num_threads(1)
+    world = EmbeddedWorld(WorldConfig(seed=seed), profile)
+    stats = world.config.stats_for("train")
+    world.sample("train", 0)
+    stages: dict[str, list[float]] = {}
+
+    def timed(name, fn, *args):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        stages.setdefault(name, []).append((time.perf_counter() - t0) * 1000)
+        return out
+
+    for i in range(1, n + 1):
+        rng = world.rng("train", i, 0)
+        kind = world._types[int(rng.choice(len(world._types), p=world._p))]
+        plan = timed("scene_build", build, kind, rng, stats)
+        sim = timed("simulator_setup", Simulator, plan.scene)
+        roll = timed("simulation", sim.run)
+        ego = sim.vehicle_poses(roll.s[:1])[0]
+        agents = timed("agents", G.collect_agents, plan, sim, roll)
+        timed("validity_checks", world.expert_is_valid, plan, ego, agents)
+        origin = ego[G.K_NOW]
+        layers = timed("bev_map", world.bev_map_layers, plan, origin)
+        for k in (G.K_NOW, G.K_NOW + 20, G.K_NOW + 40):
+            timed("bev_agents", world.bev_semantic, layers, agents, k, origin)
+        timed("scene_context", world.scene_context, plan, sim, roll, agents, ego, origin)
+        rig = timed("sensor_structures", G.SensorRig, world, plan, agents, ego, np.random.default_rng(i))
+        prisms = timed("sensor_prisms", rig.prisms, G.K_NOW)
+        m = plan.scene.roadmap
+        timed("cameras", sensors.render_cameras, world.profile, m, G._map_rings(m).rings, origin, prisms,
+              world.profile.ground_texture_res)
+        points = timed("lidar_cast", sensors.cast, prisms, world.profile.lidar, np.random.default_rng(i))
+        timed("lidar_histogram", sensors.lidar_histogram, points, world.profile.lidar_pixels_per_meter)
+    per_sample = {k: round(statistics.median(v) * (3 if k == "bev_agents" else 1), 3) for k, v in stages.items()}
+    return {"benchmark": "data_breakdown", "profile": profile, "threads": 1, "samples": n,
+            "ms_per_sample": per_sample, "total_ms": round(sum(per_sample.values()), 2)}

@@ -18,9 +18,11 @@ def _preview(args: argparse.Namespace) -> None:
 
 
 def _bench(args: argparse.Namespace) -> None:
-    from .bench import bench_cache, bench_data, print_result
+    from .bench import bench_breakdown, bench_cache, bench_data, print_result
 
-    if args.from_cache:
+    if args.breakdown:
+        print_result(bench_breakdown(profile=args.profile, n=args.n, seed=args.seed))
+    elif args.from_cache:
         print_result(bench_cache(args.from_cache, n=args.n * 5, runs=args.runs))
     else:
         print_result(bench_data(profile=args.profile, n=args.n, runs=args.runs, seed=args.seed,
@@ -89,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--no-sensors", action="store_true", help="world, targets and scene context only")
     b.add_argument("--from-cache", metavar="DIR", help="read rate of a feature cache instead")
+    b.add_argument("--breakdown", action="store_true", help="milliseconds per stage of sample generation")
     b.set_defaults(func=_bench)
     d = sub.add_parser("data", help="feature caches: build and verify")
     dsub = d.add_subparsers(dest="action", required=True)

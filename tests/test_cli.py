@@ -47,3 +47,12 @@ def test_score_reference_planner_prints_json_last():
     assert result["samples"] == 4 and 0.0 <= result["pdms"] <= 1.0 and "ol_l2_at_3s" in result
     res = _run("score", "--planner", "oracle", "--n", "4")
     assert res.returncode == 2 and "--planner 'oracle'" in res.stderr
+
+
+def test_bench_breakdown_names_every_stage():
+    res = _run("bench", "data", "--breakdown", "--profile", "tiny", "--n", "3")
+    assert res.returncode == 0, res.stderr
+    result = json.loads(res.stdout.strip().splitlines()[-1])
+    stages = result["ms_per_sample"]
+    assert {"scene_build", "simulation", "cameras", "lidar_cast"} <= set(stages)
+    assert all(v > 0 for v in stages.values()) and abs(result["total_ms"] - sum(stages.values())) < 0.05
