@@ -5,9 +5,9 @@ against the ``scene`` agent boxes (10 Hz, t = 0 ... 5 s; tokens are agent slots)
 
 NC: at every simulated step, each agent whose box overlaps the ego box (and is not on the
 proposal's ignore list) is classified, in this order: ego stopped (speed <= 0.05 m/s), track
-stopped (not moving, or a static object), track behind the ego (bearing from the rear axle
-over 150 deg off the heading), ego front edge (front-left to front-right corner) touching the
-track, otherwise lateral. Stopped-track and front collisions are at fault, and lateral ones
+stopped (``scene.agent_moving`` false, i.e. speed <= 0.05 m/s, or a static object), track
+behind the ego (bearing from the rear axle over 150 deg off the heading), ego front edge
+(front-left to front-right corner) touching the track, otherwise lateral. Stopped-track and front collisions are at fault, and lateral ones
 while the ego is in several lanes or off the drivable area; at fault scores 0 for vehicles,
 pedestrians and bicycles and 0.5 for static objects (the minimum over steps); a collision not
 at fault puts the agent on the ignore list.
@@ -31,7 +31,6 @@ from .openloop import boxes_overlap
 from .simulation import HEADING, VX, VY, X, Y
 
 EGO_STOPPED = 5e-2  # m/s, collision classification
-TRACK_STOPPED = 5e-2  # m/s
 TTC_STOPPED = 5e-3  # m/s
 TTC_STEPS = (0, 3, 6, 9)  # projections, in 0.1 s steps
 AHEAD_DEG, BEHIND_DEG = 30.0, 150.0

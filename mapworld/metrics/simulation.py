@@ -30,7 +30,6 @@ import torch
 from ..data.world.scenarios import EGO_WHEEL_BASE
 
 X, Y, HEADING, VX, VY, AX, AY, STEER, STEER_RATE, YAW_RATE, YAW_ACCEL = range(11)
-STATE_SIZE = 11
 DT = 0.1
 NUM_STATES = 41  # 0 ... 4 s
 WHEEL_BASE = EGO_WHEEL_BASE  # Pacifica
