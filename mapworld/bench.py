@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -197,3 +199,92 @@ def bench_train(configs: list[str], steps: int = 30, warmup: int = 5) -> dict:
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return {"benchmark": "train", "configs": configs, "steps": steps, "batch_size": data.batch_size,
             "train_samples_per_s": round(rate, 2), "peak_mem_mb": round(peak, 1)}
+
+
+def _newest_run(root: Path) -> Path:
+    runs = sorted(root.rglob("version_*"), key=lambda p: p.stat().st_mtime)
+    if not runs:
+        raise RuntimeError(f"no run directory under {root}")
+    return runs[-1]
+
+
+def bench_schedule(configs: list[str], out: str = "outputs/schedule") -> dict:
+    """A zoo config's default schedule as a user runs it: ``mapworld fit`` (timed, wall clock), then
+    ``mapworld test`` on the whole test split with the best checkpoint (val PDMS). Planners with
+    nothing to train are only tested. Each command runs in its own process, as from a shell."""
+    import subprocess
+    import sys
+
+    root = Path(out)
+    layers = [a for c in configs for a in ("--config", c)]
+    common = [f"--trainer.logger.init_args.save_dir={root}", "--trainer.enable_progress_bar=false"]
+    command = [sys.executable, "-m", "mapworld"]
+    start = time.perf_counter()
+    fit = subprocess.run([*command, "fit", *layers, *common], capture_output=True, text=True)
+    fit_s = time.perf_counter() - start
+    result = {"benchmark": "schedule", "configs": configs}
+    ckpt = []
+    if "nothing to train" not in fit.stdout:
+        if fit.returncode:
+            raise RuntimeError(f"fit failed:\n{fit.stderr[-3000:]}")
+        run = _newest_run(root)
+        ckpt = sorted(p for p in (run / "checkpoints").glob("*.ckpt") if p.name != "last.ckpt")
+        if not ckpt:
+            raise RuntimeError(f"fit wrote no best checkpoint in {run / 'checkpoints'}")
+        with open(run / "metrics.csv") as f:
+            val = [float(r["val/pdms"]) for r in csv.DictReader(f) if r.get("val/pdms")]
+        summary = json.loads((run / "val_scores" / "summary.json").read_text())
+        result.update(fit_s=round(fit_s, 1), fit_run=str(run), val_pdms_best=max(val), val_pdms_curve=val,
+                      val_scenes=summary["scenes"])
+        ckpt = [f"--ckpt_path={ckpt[-1]}"]
+    test = subprocess.run([*command, "test", *layers, *common, *ckpt], capture_output=True, text=True)
+    if test.returncode:
+        raise RuntimeError(f"test failed:\n{test.stderr[-3000:]}")
+    summary = json.loads((_newest_run(root) / "test_scores" / "summary.json").read_text())
+    result.update({f"test_{k}": summary[k] for k in ("pdms", "epdms", "scenes")})
+    return result
+
+
+def bench_sensor_ablation(configs: list[str], ckpt: str, split: str = "test", n: int | None = None,
+                          variants: tuple[tuple[str, ...], ...] = ((), ("camera",), ("lidar",))) -> dict:
+    """PDMS of one trained sensor planner with each input blanked in turn, on the whole split and on
+    the scenes each sensor should matter for: ``red_light`` scenes (the light is seen by the camera
+    only) and scenes with a vehicle in the LiDAR range (``targets.agent_labels`` has one).
+
+    The data is generated once; every variant plans and is scored on the same batches.
+    """
+    from .cli import lightning_cli
+    from .metrics.scorer import DrivingScore
+
+    cli = lightning_cli([a for c in configs for a in ("--config", c)], run=False)
+    model, data = cli.model, cli.datamodule
+    state = torch.load(ckpt, map_location="cpu", weights_only=False)["state_dict"]
+    model.load_state_dict(state)
+    model.eval()
+    loader = data.test_dataloader() if split == "test" else data.val_dataloader()
+    scores = {v: DrivingScore() for v in variants}
+    with_agents: dict[str, bool] = {}
+    seen = 0
+    with torch.no_grad():
+        for batch in loader:
+            for token, has in zip(batch["meta"]["token"], batch["targets"]["agent_labels"].any(-1).tolist(), strict=True):
+                with_agents[token] = has
+            for variant, metric in scores.items():
+                model.blank_sensors = variant
+                prev = model.plan_earlier(batch)
+                metric.update(model.plan(batch)["trajectory"], batch["scene"], batch["meta"],
+                              prev_plan=None if prev is None else prev[0], prev_state=None if prev is None else prev[1])
+            seen += len(batch["meta"]["token"])
+            if n is not None and seen >= n:
+                break
+    result = {"benchmark": "sensor_ablation", "configs": configs, "ckpt": ckpt, "split": split, "scenes": seen}
+    for variant, metric in scores.items():
+        rows = metric.rows()
+        groups = {"all": rows, "red_light": [r for r in rows if r["scenario_type"] == "red_light"],
+                  "with_agents": [r for r in rows if with_agents[r["token"]]],
+                  "without_agents": [r for r in rows if not with_agents[r["token"]]]}
+        name = "blank_" + "_".join(variant) if variant else "full"
+        result[name] = {g: {"pdms": round(statistics.fmean(r["pdms"] for r in rs), 4) if rs else None,
+                            "epdms": round(statistics.fmean(r["epdms"] for r in rs), 4) if rs else None,
+                            "scenes": len(rs)} for g, rs in groups.items()}
+    return result

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 
@@ -18,10 +19,29 @@ def _preview(args: argparse.Namespace) -> None:
 
 
 def _bench(args: argparse.Namespace) -> None:
-    from .bench import bench_breakdown, bench_cache, bench_data, bench_score, bench_train, print_result
+    from .bench import (
+        bench_breakdown,
+        bench_cache,
+        bench_data,
+        bench_schedule,
+        bench_score,
+        bench_sensor_ablation,
+        bench_train,
+        print_result,
+    )
 
+    if args.what != "sensors" and args.n is None:
+        args.n = 200
     if args.what == "score":
         print_result(bench_score(n=args.n, runs=args.runs, seed=args.seed))
+    elif args.what == "sensors":
+        if not args.config or not args.ckpt:
+            raise ValueError("bench sensors: --config zoo/<model>.yaml and --ckpt <checkpoint> are required")
+        print_result(bench_sensor_ablation(args.config, args.ckpt, split=args.split, n=args.n))
+    elif args.what == "schedule":
+        if not args.config:
+            raise ValueError("bench schedule: --config zoo/<model>.yaml is required")
+        print_result(bench_schedule(args.config, out=args.out))
     elif args.what == "train":
         if not args.config:
             raise ValueError("bench train: --config zoo/<model>.yaml is required")
@@ -93,11 +113,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-sensors", action="store_true", help="skip the camera strip and the LiDAR panel")
     p.set_defaults(func=_preview)
     b = sub.add_parser("bench", help="benchmarks; the last line printed is JSON")
-    b.add_argument("what", choices=["data", "score", "train"])
+    b.add_argument("what", choices=["data", "score", "train", "schedule", "sensors"],
+                   help="schedule: fit a zoo config on its default schedule (timed), then test its best checkpoint; "
+                        "sensors: PDMS of a checkpoint with the camera or the LiDAR blanked")
     b.add_argument("--config", action="append", help="train: zoo / overlay configs, in layering order")
     b.add_argument("--steps", type=int, default=30, help="train: timed optimisation steps")
+    b.add_argument("--out", default="outputs/schedule", help="schedule: where the runs are written")
+    b.add_argument("--ckpt", help="sensors: the checkpoint to evaluate")
+    b.add_argument("--split", default="test", choices=["val", "test"], help="sensors: the split to evaluate")
     b.add_argument("--profile", default="default")
-    b.add_argument("--n", type=int, default=200, help="training samples (data) or val scenes (score) per run")
+    b.add_argument("--n", type=int, default=None,
+                   help="training samples (data) or val scenes (score) per run (default 200); sensors: scenes (default all)")
     b.add_argument("--runs", type=int, default=3)
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--no-sensors", action="store_true", help="world, targets and scene context only")
@@ -144,16 +170,49 @@ def build_parser() -> argparse.ArgumentParser:
 LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
 
 
+def resolve_model_profile(config) -> str | None:
+    """A model with a ``profile`` argument left at null takes the data source's sensor profile;
+    returns a message when both are set and differ (the input sizes would not match)."""
+    model_args = config.get("model.init_args")
+    if model_args is None or "profile" not in model_args:
+        return None
+    source = config.get("data.init_args.source")
+    data_profile = source.get("init_args.profile") if hasattr(source, "get") else None
+    if model_args.profile is None:
+        model_args.profile = data_profile
+    elif data_profile is not None and model_args.profile != data_profile:
+        return (f"model.init_args.profile={model_args.profile!r} but data.init_args.source.init_args.profile="
+                f"{data_profile!r}: the model's input sizes follow its profile; set both to one profile or leave "
+                "the model's at null to follow the data")
+    return None
+
+
 def lightning_cli(args: list[str], run: bool = True):
     """LightningCLI over the zoo: any PlannerModule, the shared data module, omegaconf configs."""
-    from lightning.pytorch.cli import LightningCLI
+    from lightning.pytorch.cli import LightningCLI, SaveConfigCallback
 
     from .data.datamodule import DrivingDataModule
     from .models import PlannerModule
 
+    class RunConfig(SaveConfigCallback):
+        """The resolved config beside the run; with wandb also in the run's synced files and its config."""
+
+        def save_config(self, trainer, pl_module, stage: str) -> None:
+            if type(trainer.logger).__name__ == "WandbLogger":
+                run = trainer.logger.experiment
+                self.parser.save(self.config, os.path.join(run.dir, self.config_filename), skip_none=False,
+                                 overwrite=True, multifile=False)
+                run.config.update(self.config.as_dict(), allow_val_change=True)
+
     class ZooCLI(LightningCLI):
         def add_arguments_to_parser(self, parser) -> None:
             parser.set_defaults({"data": {"class_path": "mapworld.data.datamodule.DrivingDataModule"}})
+
+        def before_instantiate_classes(self) -> None:
+            config = self.config[self.subcommand] if self.subcommand else self.config
+            problem = resolve_model_profile(config)
+            if problem:
+                self.parser.error(problem)
 
         def before_fit(self) -> None:
             if not getattr(self.model, "trainable", True):
@@ -162,7 +221,7 @@ def lightning_cli(args: list[str], run: bool = True):
 
     return ZooCLI(PlannerModule, DrivingDataModule, subclass_mode_model=True, subclass_mode_data=True,
                   parser_kwargs={"parser_mode": "omegaconf"}, seed_everything_default=0,
-                  save_config_kwargs={"overwrite": True}, args=args, run=run)
+                  save_config_callback=RunConfig, save_config_kwargs={"overwrite": True}, args=args, run=run)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,4 +1,5 @@
-"""Every zoo entry runs through the CLI (parametrised over zoo/*.yaml), layered on the tiny world."""
+"""Every zoo entry and every overlay in configs/ runs through the CLI (parametrised over the files),
+layered on the tiny world."""
 
 import json
 import pathlib
@@ -12,6 +13,18 @@ from mapworld.cli import main
 ROOT = pathlib.Path(__file__).parents[1]
 ZOO = sorted((ROOT / "zoo").glob("*.yaml"))
 TINY = str(ROOT / "configs" / "data" / "world_tiny.yaml")
+OVERLAYS = sorted((ROOT / "configs").rglob("*.yaml"))
+# a CPU test machine runs GPU recipes on the CPU in full precision
+ON_THIS_MACHINE = ("--trainer.accelerator=cpu", "--trainer.devices=1", "--trainer.strategy=auto",
+                   "--trainer.precision=32-true")
+
+
+def _zoo_entry_of(overlay: pathlib.Path) -> pathlib.Path:
+    """The zoo entry an overlay's header names (``# zoo: zoo/<model>.yaml``)."""
+    for line in overlay.read_text().splitlines():
+        if line.startswith("# zoo:"):
+            return ROOT / line.split(":", 1)[1].strip()
+    raise AssertionError(f"{overlay.relative_to(ROOT)}: no '# zoo: zoo/<model>.yaml' line names the entry it layers on")
 
 
 def _trainable(config) -> bool:
@@ -24,28 +37,46 @@ def _trainable(config) -> bool:
     return getattr(importlib.import_module(module), name).trainable
 
 
-def _run(command, config, tmp_path, *extra):
-    main([command, "--config", str(config), "--config", TINY, f"--trainer.default_root_dir={tmp_path}",
+def _run(command, configs, tmp_path, *extra):
+    layers = [a for c in configs for a in ("--config", str(c))]
+    main([command, *layers, "--config", TINY, f"--trainer.default_root_dir={tmp_path}",
           f"--trainer.logger.init_args.save_dir={tmp_path}", "--trainer.enable_progress_bar=false", *extra])
 
 
-@pytest.mark.parametrize("config", ZOO, ids=[p.stem for p in ZOO])
-def test_zoo_entry_fits_validates_tests_and_predicts(config, tmp_path, capsys):
-    if _trainable(config):
-        _run("fit", config, tmp_path, "--trainer.max_steps=2", "--trainer.limit_val_batches=1")
+def _fit_validate_test_predict(configs, tmp_path, capsys, *extra):
+    if _trainable(configs[0]):
+        _run("fit", configs, tmp_path, "--trainer.max_steps=2", "--trainer.limit_val_batches=1", *extra)
         assert list(tmp_path.rglob("*.ckpt")), "fit writes a checkpoint"
     else:
         with pytest.raises(SystemExit) as done:  # nothing to train: say so, exit 0
-            _run("fit", config, tmp_path, "--trainer.max_steps=2")
+            _run("fit", configs, tmp_path, "--trainer.max_steps=2", *extra)
         assert done.value.code == 0 and "nothing to train" in capsys.readouterr().out
-    _run("validate", config, tmp_path)
-    _run("test", config, tmp_path)
-    _run("predict", config, tmp_path)
+    for command in ("validate", "test", "predict"):
+        _run(command, configs, tmp_path, "--trainer.limit_val_batches=null", "--trainer.limit_test_batches=null", *extra)
+    return _check_outputs(tmp_path)
+
+
+def _check_outputs(tmp_path):
     summaries = sorted(tmp_path.rglob("summary.json"))
     assert {s.parent.name for s in summaries} == {"val_scores", "test_scores"}
     scenes = {(s.parent.name, json.loads(s.read_text())["scenes"]) for s in summaries}
     assert ("val_scores", 8) in scenes and ("test_scores", 8) in scenes  # validate / test see whole splits
     assert list(tmp_path.rglob("config.yaml")), "the resolved config is saved with the run"
+
+
+@pytest.mark.parametrize("config", ZOO, ids=[p.stem for p in ZOO])
+def test_zoo_entry_fits_validates_tests_and_predicts(config, tmp_path, capsys):
+    _fit_validate_test_predict([config], tmp_path, capsys)
+
+
+@pytest.mark.parametrize("overlay", OVERLAYS, ids=[str(p.relative_to(ROOT / "configs")) for p in OVERLAYS])
+def test_overlay_on_its_zoo_entry_fits_validates_tests_and_predicts(overlay, tmp_path, capsys):
+    _fit_validate_test_predict([_zoo_entry_of(overlay), overlay], tmp_path, capsys, *ON_THIS_MACHINE)
+    if "WandbLogger" in overlay.read_text():
+        runs = list((tmp_path / "wandb").glob("offline-run-*"))
+        assert runs, "wandb logs offline unless the user opts in"
+        assert list(tmp_path.rglob("files/val_scores/summary.json")), "scores are written into the wandb run"
+        assert list(tmp_path.rglob("files/config.yaml")), "the resolved config goes with the wandb run"
 
 
 def test_unknown_config_key_fails_before_running(tmp_path, capsys):
@@ -77,3 +108,16 @@ def test_two_process_ddp_fit_and_unrepeated_evaluation(tmp_path):
     assert json.loads(summary.read_text())["scenes"] == 7
     rows = (summary.parent / "per_scene.csv").read_text().splitlines()[1:]
     assert len({r.split(",")[0] for r in rows}) == 7 == len(rows)
+
+
+def test_model_profile_follows_the_data_and_a_mismatch_stops_before_running(capsys):
+    from mapworld.cli import lightning_cli
+
+    cli = lightning_cli(["--config", str(ROOT / "zoo" / "transfuser.yaml"), "--config", TINY], run=False)
+    assert cli.model.profile == "tiny" and cli.model.hparams.profile == "tiny"
+    with pytest.raises(SystemExit) as err:
+        main(["validate", "--config", str(ROOT / "zoo" / "transfuser.yaml"), "--config", TINY,
+              "--model.init_args.profile=default"])
+    message = capsys.readouterr().err
+    assert err.value.code != 0
+    assert "model.init_args.profile='default' but data.init_args.source.init_args.profile='tiny'" in message

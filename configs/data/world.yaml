@@ -1,4 +1,5 @@
 # The embedded driving world: the default data source of every zoo config (docs/world.md).
+# zoo: zoo/ego_mlp.yaml
 # Layer it after a zoo config: --config zoo/<planner>.yaml --config configs/data/world.yaml
 data:
   class_path: mapworld.data.datamodule.DrivingDataModule

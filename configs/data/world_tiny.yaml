@@ -1,4 +1,5 @@
 # A small embedded world for smoke tests: tiny sensor profile, small splits.
+# zoo: zoo/ego_mlp.yaml
 data:
   class_path: mapworld.data.datamodule.DrivingDataModule
   init_args:

@@ -158,45 +158,61 @@ def validate(sample: dict, dims: Dims, evaluation: bool, sensors: bool = False, 
     Works on one sample (numpy or torch) or, with ``batched``, on a collated batch; ``groups``
     restricts the check to the groups a sample carries (a cache may hold fewer).
     """
-    extra = extra_dims or {}
     for key in keys_for(evaluation, sensors, future_sensors):
-        if key.group not in groups:
-            continue
-        value = _get(sample, key)
-        if key.dtype == "str":
-            ok = isinstance(value, list) and all(isinstance(v, str) for v in value) if batched else isinstance(
-                value, str)
-            if not ok:
-                raise ContractError(f"{key.path}: expected {'a list of str' if batched else 'str'}, "
-                                    f"got {type(value).__name__}")
-            continue
-        shape = tuple(extra.get(d, d) if isinstance(d, str) and d in extra else d for d in key.shape)
+        if key.group in groups:
+            _check(key, _get(sample, key), dims, batched, extra_dims or {})
+
+
+def validate_keys(batch: dict, paths: tuple[str, ...], dims: Dims, batched: bool = True, context: str = "") -> None:
+    """Validate only the keys named by ``paths`` (``group.name``), e.g. the inputs a planner reads.
+
+    ``context`` is appended to the message (for example which profile the model was built for).
+    """
+    by_path = {k.path: k for k in SPEC}
+    for path in paths:
+        if path not in by_path:
+            raise KeyError(f"{path}: not a contract key")
         try:
-            shape = dims.resolve(shape)
-        except AttributeError as err:
-            raise ContractError(f"{key.path}: unresolved dimension ({err})") from None
-        if isinstance(value, torch.Tensor):
-            got_shape, got_dtype = tuple(value.shape), value.dtype
-            want_dtype = _TORCH_DTYPES[key.dtype]
-            floating = value.is_floating_point()
-        elif isinstance(value, np.ndarray):
-            got_shape, got_dtype = value.shape, value.dtype
-            want_dtype = np.dtype(key.dtype)
-            floating = np.issubdtype(value.dtype, np.floating)
-        else:
-            raise ContractError(f"{key.path}: expected an array, got {type(value).__name__}")
-        if batched:
-            got_shape = got_shape[1:]
-        if got_shape != shape:
-            raise ContractError(f"{key.path}: expected shape {'(B, ' if batched else '('}"
-                                f"{', '.join(map(str, shape))}), got {tuple(value.shape)}")
-        if got_dtype != want_dtype:
-            raise ContractError(f"{key.path}: expected dtype {key.dtype}, got {got_dtype}")
-        if floating:
-            finite = torch.isfinite(value).all().item() if isinstance(value, torch.Tensor) else np.isfinite(
-                value).all()
-            if not finite:
-                raise ContractError(f"{key.path}: contains NaN or inf")
+            _check(by_path[path], _get(batch, by_path[path]), dims, batched, {})
+        except ContractError as err:
+            raise ContractError(f"{err}{context}") from None
+
+
+def _check(key: Key, value, dims: Dims, batched: bool, extra: dict) -> None:
+    if key.dtype == "str":
+        ok = isinstance(value, list) and all(isinstance(v, str) for v in value) if batched else isinstance(
+            value, str)
+        if not ok:
+            raise ContractError(f"{key.path}: expected {'a list of str' if batched else 'str'}, "
+                                f"got {type(value).__name__}")
+        return
+    shape = tuple(extra.get(d, d) if isinstance(d, str) and d in extra else d for d in key.shape)
+    try:
+        shape = dims.resolve(shape)
+    except AttributeError as err:
+        raise ContractError(f"{key.path}: unresolved dimension ({err})") from None
+    if isinstance(value, torch.Tensor):
+        got_shape, got_dtype = tuple(value.shape), value.dtype
+        want_dtype = _TORCH_DTYPES[key.dtype]
+        floating = value.is_floating_point()
+    elif isinstance(value, np.ndarray):
+        got_shape, got_dtype = value.shape, value.dtype
+        want_dtype = np.dtype(key.dtype)
+        floating = np.issubdtype(value.dtype, np.floating)
+    else:
+        raise ContractError(f"{key.path}: expected an array, got {type(value).__name__}")
+    if batched:
+        got_shape = got_shape[1:]
+    if got_shape != shape:
+        raise ContractError(f"{key.path}: expected shape {'(B, ' if batched else '('}"
+                            f"{', '.join(map(str, shape))}), got {tuple(value.shape)}")
+    if got_dtype != want_dtype:
+        raise ContractError(f"{key.path}: expected dtype {key.dtype}, got {got_dtype}")
+    if floating:
+        finite = torch.isfinite(value).all().item() if isinstance(value, torch.Tensor) else np.isfinite(
+            value).all()
+        if not finite:
+            raise ContractError(f"{key.path}: contains NaN or inf")
 
 
 def to_torch(sample: dict) -> dict:

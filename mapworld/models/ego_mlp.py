@@ -19,6 +19,9 @@ NUM_POSES = 8
 
 @register_model("ego_mlp")
 class EgoStatusMLP(PlannerModule):
+    inputs = ("features.ego_status",)
+    targets = ("targets.trajectory",)
+
     def __init__(self, hidden_dim: int = 512, lr: float = 1e-4, **kwargs):
         super().__init__(**kwargs)
         self.save_hyperparameters()

@@ -22,6 +22,7 @@ from pathlib import Path
 import lightning as L
 import torch
 
+from ..data.contract import Dims, validate_keys
 from ..metrics.suite import MetricSuite
 
 PlannerOutput = dict[str, torch.Tensor]
@@ -31,6 +32,8 @@ class PlannerModule(L.LightningModule):
     """Shared steps of every planner; subclasses implement :meth:`plan` (and :meth:`loss`)."""
 
     trainable = True
+    inputs: tuple[str, ...] = ()  # contract keys plan() reads, checked before every step
+    targets: tuple[str, ...] = ()  # contract keys loss() reads, checked before every training step
 
     def __init__(self, human_penalty_filter: bool = True, max_scored_modes: int = 6, bev_images: int = 4):
         super().__init__()
@@ -58,11 +61,24 @@ class PlannerModule(L.LightningModule):
         """Loss terms; ``loss`` is the total that is optimised."""
         raise NotImplementedError(f"{type(self).__name__} has nothing to learn")
 
+    @property
+    def input_dims(self) -> Dims:
+        """Sizes of the profile-dependent keys this planner was built for (fixed-size keys need none)."""
+        return Dims(H=0, W=0)
+
+    def check_batch(self, batch: dict, training: bool = False) -> None:
+        """The contract validator on the keys this planner reads, so a bad batch fails with the key's
+        name rather than a shape error inside a layer."""
+        paths = self.inputs + (self.targets if training else ())
+        profile = getattr(self, "profile", None)
+        validate_keys(batch, paths, self.input_dims, context=f" (model built for profile {profile!r})" if profile else "")
+
     # -- Lightning steps --------------------------------------------------------------------------
     def forward(self, batch: dict) -> PlannerOutput:
         return self.plan(batch)
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+        self.check_batch(batch, training=True)
         terms = self.loss(self.plan(batch), batch)
         total = terms["loss"]
         if not torch.isfinite(total):
@@ -73,6 +89,7 @@ class PlannerModule(L.LightningModule):
         return total
 
     def _evaluate(self, batch: dict, stage: str) -> PlannerOutput:
+        self.check_batch(batch)
         out = self.plan(batch)
         # a privileged planner that ran PDM-Closed hands its result over (key "pdm_closed")
         self.metrics[stage].update(batch, out, self.plan_earlier(batch), closed=out.get("pdm_closed"))
@@ -81,31 +98,45 @@ class PlannerModule(L.LightningModule):
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         out = self._evaluate(batch, "val")
         if batch_idx == 0 and self.bev_images:
-            directory = Path(self.trainer.log_dir or ".")  # every rank: log_dir is a collective under DDP
+            directory = self.run_dir()
             if self.trainer.is_global_zero:
                 self._write_bev_images(batch, out, directory / "bev" / f"epoch_{self.current_epoch:03d}")
 
     def _write_bev_images(self, batch: dict, out: PlannerOutput, directory: Path) -> None:
         """The first ``bev_images`` scenes of the first val batch with the plan, modes and truth,
-        as PNGs in ``<log_dir>/bev/epoch_NNN/`` (file loggers cannot hold images)."""
+        as PNGs in ``<log_dir>/bev/epoch_NNN/``, and to the logger when it takes images (wandb)."""
         import cv2
 
         from ..viz import plan_panel
 
         directory.mkdir(parents=True, exist_ok=True)
         modes, probs = out.get("modes"), out.get("mode_probs")
+        images = []
         for i, token in enumerate(batch["meta"]["token"][: self.bev_images]):
             sample = {"scene": {k: v[i].cpu().numpy() for k, v in batch["scene"].items()}}
             img = plan_panel(sample, out["trajectory"][i].detach().cpu().numpy(),
                              None if modes is None else modes[i].detach().cpu().numpy(),
                              None if probs is None else probs[i].detach().cpu().numpy())
             cv2.imwrite(str(directory / f"{token}.png"), img)  # the panels are BGR, as OpenCV writes
+            images.append(img[..., ::-1].copy())
+        if hasattr(self.logger, "log_image"):
+            self.logger.log_image(key="val/bev", images=images, step=self.global_step,
+                                  caption=list(batch["meta"]["token"][: len(images)]))
 
     def test_step(self, batch: dict, batch_idx: int) -> None:
         self._evaluate(batch, "test")
 
+    def run_dir(self) -> Path:
+        """Where this run's files go: the logger's version directory (CSV / TensorBoard) or, with
+        wandb, the run's files directory (synced with the run). Call on every rank: under DDP
+        ``trainer.log_dir`` is a collective."""
+        directory = Path(self.trainer.log_dir or ".")
+        if self.trainer.is_global_zero and type(self.logger).__name__ == "WandbLogger":
+            directory = Path(self.logger.experiment.dir)
+        return directory
+
     def _end(self, stage: str) -> dict[str, float]:
-        directory = Path(self.trainer.log_dir or ".") / f"{stage}_scores"
+        directory = self.run_dir() / f"{stage}_scores"
         suite = self.metrics[stage]
         values = suite.write(directory, {"stage": stage, "model": type(self).__name__},
                              on_this_rank=self.trainer.is_global_zero)
@@ -121,6 +152,7 @@ class PlannerModule(L.LightningModule):
         self._end("test")
 
     def predict_step(self, batch: dict, batch_idx: int) -> dict:
+        self.check_batch(batch)
         out = self.plan(batch)
         return {"token": list(batch["meta"]["token"]),
                 **{k: v.detach().cpu() for k, v in out.items() if isinstance(v, torch.Tensor)}}

@@ -1,0 +1,54 @@
+"""Loss terms shared by the zoo's planners.
+
+Agent detection follows DETR's set loss as NAVSIM's ``transfuser_loss.py`` computes it: per
+sample, a Hungarian matching (``scipy.optimize.linear_sum_assignment``) of ground-truth slots
+to predictions under cost = ``class_weight`` * BCE(logit, valid) + ``box_weight`` * L1 over xy
+of valid slots; then BCE over all matched pairs (mean) and L1 over the 5 box values of valid
+ground truth (summed, divided by the number of valid boxes, at least 1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from scipy.optimize import linear_sum_assignment
+
+
+def _pairwise_bce(valid: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
+    """BCE-with-logits of every (ground truth i, prediction j) pair: (B, N) x (B, M) -> (B, N, M)."""
+    z, x = valid[:, :, None].float(), logits[:, None, :]
+    return x.clamp(min=0) - x * z + torch.log1p(torch.exp(-x.abs()))
+
+
+def hungarian_match(pred_states: torch.Tensor, pred_logits: torch.Tensor, gt_states: torch.Tensor,
+                    gt_valid: torch.Tensor, class_weight: float = 10.0, box_weight: float = 1.0) -> torch.Tensor:
+    """For each sample, the prediction index matched to each ground-truth slot: (B, N) long."""
+    with torch.no_grad():
+        l1 = (gt_states[:, :, None, :2] - pred_states[:, None, :, :2]).abs().sum(-1) * gt_valid[:, :, None]
+        cost = (class_weight * _pairwise_bce(gt_valid, pred_logits) + box_weight * l1).float().cpu().numpy()
+    matched = np.empty(cost.shape[:2], dtype=np.int64)
+    for b, c in enumerate(cost):
+        rows, cols = linear_sum_assignment(c)
+        matched[b, rows] = cols
+    return torch.from_numpy(matched).to(pred_states.device)
+
+
+def agent_detection_loss(pred_states: torch.Tensor, pred_logits: torch.Tensor, gt_states: torch.Tensor,
+                         gt_valid: torch.Tensor, class_weight: float = 10.0,
+                         box_weight: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """(classification, box) losses after Hungarian matching; unweighted (the caller weights them)."""
+    gt_valid = gt_valid.bool()
+    order = hungarian_match(pred_states, pred_logits, gt_states, gt_valid, class_weight, box_weight)
+    states = torch.gather(pred_states, 1, order[..., None].expand(-1, -1, pred_states.shape[-1]))
+    logits = torch.gather(pred_logits, 1, order)
+    box = (F.l1_loss(states, gt_states, reduction="none").sum(-1) * gt_valid).sum() / gt_valid.sum().clamp(min=1)
+    cls = F.binary_cross_entropy_with_logits(logits, gt_valid.float())
+    return cls, box
+
+
+def in_camera_cone(gt_states: torch.Tensor, gt_valid: torch.Tensor, max_angle: float) -> torch.Tensor:
+    """``gt_valid`` restricted to boxes whose bearing |atan2(y, x)| <= ``max_angle`` (latent TransFuser:
+    without LiDAR only what the front cameras see is supervised)."""
+    bearing = torch.atan2(gt_states[..., 1], gt_states[..., 0])
+    return gt_valid.bool() & (bearing.abs() <= max_angle)
