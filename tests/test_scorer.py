@@ -47,6 +47,27 @@ def test_merged_states_equal_one_pass(batch):
     assert sorted(r["token"] for r in left.rows()) == sorted(batch["meta"]["token"])
 
 
+def test_every_batch_gets_epdms_including_the_first(batch):
+    """Regression: the EPDMS switch once shared its name with the per-scene EPDMS state, so the
+    first update of every evaluation (an empty state list is falsy) was scored without EPDMS."""
+    metric = DrivingScore()
+    _update(metric, batch, list(range(N // 2)))
+    _update(metric, batch, list(range(N // 2, N)))
+    rows = metric.rows()
+    assert len(rows) == N and all(not math.isnan(r["epdms"]) and not math.isnan(r["v2_nc"]) for r in rows)
+    direct = score_plans(*_human(batch), batch["scene"], *_earlier(batch))
+    assert [r["epdms"] for r in rows] == pytest.approx(direct["epdms"].tolist())
+    assert not math.isnan(float(metric.compute()["epdms"]))
+
+
+def _human(batch):
+    return (reference_plan("human", batch)[0],)
+
+
+def _earlier(batch):
+    return reference_plan("human", batch)[1], batch["features"]["prev"]["ego_state"]
+
+
 def test_per_scene_csv_and_summary(batch, tmp_path):
     m = DrivingScore()
     _update(m, batch, list(range(N)))

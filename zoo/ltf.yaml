@@ -25,9 +25,9 @@ data:
 trainer:
   accelerator: cpu
   max_epochs: 1
-  limit_train_batches: 1024  # 8 192 samples of the shuffled train split: the 15-minute CPU budget
-  val_check_interval: 0.5
-  limit_val_batches: 16  # validation during training on a fixed subset of val (128 scenes); test uses the whole split
+  limit_train_batches: 1152  # 9 216 samples of the shuffled train split (measured: 16.6 min on 2 cores, docs/models.md)
+  val_check_interval: 0.3334  # every 384 batches
+  limit_val_batches: 8  # validation during training on a fixed subset of val (64 scenes); test uses the whole split
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args:

@@ -216,7 +216,8 @@ class DrivingScore(Metric):
     def __init__(self, human_penalty_filter: bool = True, max_modes: int = MAX_SCORED_MODES, epdms: bool = True,
                  **kwargs):
         super().__init__(**kwargs)
-        self.human_penalty_filter, self.epdms = human_penalty_filter, epdms
+        # not ``self.epdms``: that name is the state of the per-scene EPDMS values below
+        self.human_penalty_filter, self.with_epdms = human_penalty_filter, epdms
         self.max_modes = max_modes
         for key in SCORE_KEYS + ("mm_weighted_pdms",):
             self.add_state(key, default=[], dist_reduce_fx="cat")
@@ -228,7 +229,7 @@ class DrivingScore(Metric):
                closed: dict | None = None) -> dict:
         """Score one batch; returns its per-scene result (as :func:`score_plans`)."""
         r = score_plans(plan, scene, prev_plan, prev_state, modes, mode_probs, closed, self.human_penalty_filter,
-                        self.max_modes, self.epdms)
+                        self.max_modes, self.with_epdms)
         b = len(r["reason"])
         for key in SCORE_KEYS:  # v2 keys are NaN when scored with epdms=False
             getattr(self, key).append(r.get(key, torch.full((b,), math.nan, dtype=torch.float64)).to(self.device))
