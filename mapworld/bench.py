@@ -245,6 +245,11 @@ def bench_schedule(configs: list[str], out: str = "outputs/schedule") -> dict:
     return result
 
 
+def _mean(values) -> float | None:
+    present = [v for v in values if v == v]  # NaN: not defined for that scene
+    return round(statistics.fmean(present), 4) if present else None
+
+
 def bench_sensor_ablation(configs: list[str], ckpt: str, split: str = "test", n: int | None = None,
                           variants: tuple[tuple[str, ...], ...] = ((), ("camera",), ("lidar",))) -> dict:
     """PDMS of one trained sensor planner with each input blanked in turn, on the whole split and on
@@ -284,7 +289,6 @@ def bench_sensor_ablation(configs: list[str], ckpt: str, split: str = "test", n:
                   "with_agents": [r for r in rows if with_agents[r["token"]]],
                   "without_agents": [r for r in rows if not with_agents[r["token"]]]}
         name = "blank_" + "_".join(variant) if variant else "full"
-        result[name] = {g: {"pdms": round(statistics.fmean(r["pdms"] for r in rs), 4) if rs else None,
-                            "epdms": round(statistics.fmean(r["epdms"] for r in rs), 4) if rs else None,
+        result[name] = {g: {"pdms": _mean(r["pdms"] for r in rs), "epdms": _mean(r["epdms"] for r in rs),
                             "scenes": len(rs)} for g, rs in groups.items()}
     return result

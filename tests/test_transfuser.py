@@ -177,3 +177,22 @@ def test_checkpoint_round_trip_rebuilds_the_same_model(tmp_path, tiny_batch):
     with torch.no_grad():
         a, b = model.plan(tiny_batch), loaded.plan(tiny_batch)
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_bench_sensors_scores_the_split_once_per_blanked_sensor(tmp_path):
+    import pathlib
+
+    from mapworld.bench import bench_sensor_ablation
+    from mapworld.cli import main
+
+    root = pathlib.Path(__file__).parents[1]
+    configs = [str(root / "zoo" / "transfuser.yaml"), str(root / "configs" / "data" / "world_tiny.yaml")]
+    main(["fit", *[a for c in configs for a in ("--config", c)], "--trainer.max_steps=1", "--trainer.limit_val_batches=1",
+          f"--trainer.logger.init_args.save_dir={tmp_path}", "--trainer.enable_progress_bar=false"])
+    [ckpt] = list(tmp_path.rglob("last.ckpt"))
+    result = bench_sensor_ablation(configs, str(ckpt), split="test")
+    assert result["scenes"] == 8
+    for variant in ("full", "blank_camera", "blank_lidar"):
+        groups = result[variant]
+        assert groups["all"]["scenes"] == 8 == groups["with_agents"]["scenes"] + groups["without_agents"]["scenes"]
+        assert 0.0 <= groups["all"]["pdms"] <= 1.0 and groups["all"]["epdms"] is not None
