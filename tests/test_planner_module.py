@@ -4,8 +4,10 @@ import json
 
 import lightning as L
 import pytest
+import torch
 
 import mapworld
+from mapworld.data.contract import ContractError
 from mapworld.data.datamodule import DrivingDataModule, WorldSource
 from mapworld.data.world import WorldConfig
 from mapworld.metrics.score import score_planner
@@ -92,9 +94,14 @@ def test_a_non_finite_loss_stops_with_the_step_and_terms():
     dm = _tiny_dm(train_size=4)
     dm.setup("fit")
     batch = next(iter(dm.train_dataloader()))
-    batch["targets"]["trajectory"][0, 0, 0] = math.nan
+    with torch.no_grad():
+        model.mlp[0].weight[0, 0] = math.nan  # a diverged model: valid input, non-finite loss
     with pytest.raises(FloatingPointError, match=r"non-finite loss at step 0: loss=nan, trajectory_l1=nan"):
         model.training_step(batch, 0)
+    # a NaN in the batch itself is bad input: the contract names the key before anything runs
+    batch["targets"]["trajectory"][0, 0, 0] = math.nan
+    with pytest.raises(ContractError, match=r"targets\.trajectory: contains NaN or inf"):
+        mapworld.create_model("ego_mlp", hidden_dim=16).training_step(batch, 0)
 
 
 def test_resuming_mid_epoch_ends_with_the_same_weights(tmp_path):
