@@ -114,9 +114,9 @@ class PlannerModule(L.LightningModule):
         images = []
         for i, token in enumerate(batch["meta"]["token"][: self.bev_images]):
             sample = {"scene": {k: v[i].cpu().numpy() for k, v in batch["scene"].items()}}
-            img = plan_panel(sample, out["trajectory"][i].detach().cpu().numpy(),
-                             None if modes is None else modes[i].detach().cpu().numpy(),
-                             None if probs is None else probs[i].detach().cpu().numpy())
+            img = plan_panel(sample, out["trajectory"][i].detach().float().cpu().numpy(),  # float: bf16 runs
+                             None if modes is None else modes[i].detach().float().cpu().numpy(),
+                             None if probs is None else probs[i].detach().float().cpu().numpy())
             cv2.imwrite(str(directory / f"{token}.png"), img)  # the panels are BGR, as OpenCV writes
             images.append(img[..., ::-1].copy())
         if hasattr(self.logger, "log_image"):
