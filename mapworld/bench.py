@@ -256,9 +256,11 @@ def bench_sensor_ablation(configs: list[str], ckpt: str, split: str = "test", n:
     the scenes each sensor should matter for: ``red_light`` scenes (the light is seen by the camera
     only) and scenes with a vehicle in the LiDAR range (``targets.agent_labels`` has one).
 
-    The data is generated once; every variant plans and is scored on the same batches.
+    The data is generated and PDM-Closed run once per batch; every variant plans and is scored on
+    the same batches.
     """
     from .cli import lightning_cli
+    from .metrics.pdm_closed import pdm_closed
     from .metrics.scorer import DrivingScore
 
     cli = lightning_cli([a for c in configs for a in ("--config", c)], run=False)
@@ -274,11 +276,13 @@ def bench_sensor_ablation(configs: list[str], ckpt: str, split: str = "test", n:
         for batch in loader:
             for token, has in zip(batch["meta"]["token"], batch["targets"]["agent_labels"].any(-1).tolist(), strict=True):
                 with_agents[token] = has
+            closed = pdm_closed(batch["scene"], batch["scene"]["ego_state"].double())  # the scene's, not the variant's
             for variant, metric in scores.items():
                 model.blank_sensors = variant
                 prev = model.plan_earlier(batch)
                 metric.update(model.plan(batch)["trajectory"], batch["scene"], batch["meta"],
-                              prev_plan=None if prev is None else prev[0], prev_state=None if prev is None else prev[1])
+                              prev_plan=None if prev is None else prev[0], prev_state=None if prev is None else prev[1],
+                              closed=closed)
             seen += len(batch["meta"]["token"])
             if n is not None and seen >= n:
                 break

@@ -190,6 +190,7 @@ def resolve_model_profile(config) -> str | None:
 def lightning_cli(args: list[str], run: bool = True):
     """LightningCLI over the zoo: any PlannerModule, the shared data module, omegaconf configs."""
     from lightning.pytorch.cli import LightningCLI, SaveConfigCallback
+    from lightning.pytorch.loggers import WandbLogger
 
     from .data.datamodule import DrivingDataModule
     from .models import PlannerModule
@@ -198,7 +199,7 @@ def lightning_cli(args: list[str], run: bool = True):
         """The resolved config beside the run; with wandb also in the run's synced files and its config."""
 
         def save_config(self, trainer, pl_module, stage: str) -> None:
-            if type(trainer.logger).__name__ == "WandbLogger":
+            if isinstance(trainer.logger, WandbLogger):
                 run = trainer.logger.experiment
                 self.parser.save(self.config, os.path.join(run.dir, self.config_filename), skip_none=False,
                                  overwrite=True, multifile=False)

@@ -55,17 +55,10 @@ def test_every_batch_gets_epdms_including_the_first(batch):
     _update(metric, batch, list(range(N // 2, N)))
     rows = metric.rows()
     assert len(rows) == N and all(not math.isnan(r["epdms"]) and not math.isnan(r["v2_nc"]) for r in rows)
-    direct = score_plans(*_human(batch), batch["scene"], *_earlier(batch))
+    plan, earlier, _ = reference_plan("human", batch)
+    direct = score_plans(plan, batch["scene"], earlier, batch["features"]["prev"]["ego_state"])
     assert [r["epdms"] for r in rows] == pytest.approx(direct["epdms"].tolist())
     assert not math.isnan(float(metric.compute()["epdms"]))
-
-
-def _human(batch):
-    return (reference_plan("human", batch)[0],)
-
-
-def _earlier(batch):
-    return reference_plan("human", batch)[1], batch["features"]["prev"]["ego_state"]
 
 
 def test_per_scene_csv_and_summary(batch, tmp_path):

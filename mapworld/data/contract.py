@@ -128,6 +128,9 @@ _TORCH_DTYPES = {
 }
 
 
+_BY_PATH = {k.path: k for k in SPEC}
+
+
 def keys_for(evaluation: bool, sensors: bool = False, future_sensors: bool = False) -> list[Key]:
     on = {"always"}
     if evaluation:
@@ -168,12 +171,11 @@ def validate_keys(batch: dict, paths: tuple[str, ...], dims: Dims, batched: bool
 
     ``context`` is appended to the message (for example which profile the model was built for).
     """
-    by_path = {k.path: k for k in SPEC}
     for path in paths:
-        if path not in by_path:
+        if path not in _BY_PATH:
             raise KeyError(f"{path}: not a contract key")
         try:
-            _check(by_path[path], _get(batch, by_path[path]), dims, batched, {})
+            _check(_BY_PATH[path], _get(batch, _BY_PATH[path]), dims, batched, {})
         except ContractError as err:
             raise ContractError(f"{err}{context}") from None
 

@@ -36,7 +36,7 @@ def create_encoder(architecture: str, in_chans: int, weights: bool | str | None,
         raise ValueError(f"{field}: {architecture!r} is not a timm model")
     if weights is None or weights is False:
         return timm.create_model(architecture, pretrained=False, in_chans=in_chans, features_only=True)
-    if isinstance(weights, str | Path) and not isinstance(weights, bool):
+    if isinstance(weights, str | Path):
         path = Path(weights).expanduser()
         if not path.is_file():
             raise FileNotFoundError(f"{field}: weights file {str(path)!r} does not exist")

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import lightning as L
 import torch
+from lightning.pytorch.loggers import WandbLogger
 
 from ..data.contract import Dims, validate_keys
 from ..metrics.suite import MetricSuite
@@ -131,7 +132,7 @@ class PlannerModule(L.LightningModule):
         wandb, the run's files directory (synced with the run). Call on every rank: under DDP
         ``trainer.log_dir`` is a collective."""
         directory = Path(self.trainer.log_dir or ".")
-        if self.trainer.is_global_zero and type(self.logger).__name__ == "WandbLogger":
+        if self.trainer.is_global_zero and isinstance(self.logger, WandbLogger):
             directory = Path(self.logger.experiment.dir)
         return directory
 
