@@ -201,6 +201,54 @@ def bench_train(configs: list[str], steps: int = 30, warmup: int = 5) -> dict:
             "train_samples_per_s": round(rate, 2), "peak_mem_mb": round(peak, 1)}
 
 
+def bench_latency(models: list[str], profile: str = "default", batch_sizes: tuple[int, ...] = (1, 8),
+                  runs: int = 30, warmup: int = 5, threads: int = 2, backbone: str | None = None,
+                  seed: int = 0) -> dict:
+    """Inference latency per sample of registered models, measured in one run.
+
+    Each model is built by ``create_model(name, profile=...)`` (its registry defaults, which are
+    the papers' models; ``backbone`` replaces both encoders), put in eval mode and run under
+    ``torch.inference_mode`` on one real sample of the embedded world repeated to each batch size,
+    with ``threads`` intra-op threads for every model. A model runs what its ``plan`` runs in eval
+    mode: the plan and its modes, no training-only heads or world model. After ``warmup`` calls
+    per model, ``runs`` rounds time each model in turn (interleaved, so drift hits all alike);
+    the figure is the median time per call divided by the batch size. Ratios are against the
+    last model named.
+    """
+    from .data.contract import collate, to_torch
+    from .models import create_model
+
+    torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+    overrides = {"image_backbone": backbone, "lidar_backbone": backbone} if backbone else {}
+    built = {name: create_model(name, profile=profile, **overrides).eval() for name in models}
+    sample = to_torch(EmbeddedWorld(WorldConfig(), profile, sensors=True).sample("val", 0))
+    per_batch: dict[str, dict[str, float]] = {}
+    for b in batch_sizes:
+        batch = collate([sample] * b)
+        times: dict[str, list[float]] = {name: [] for name in models}
+        with torch.inference_mode():
+            for model in built.values():
+                for _ in range(warmup):
+                    model.plan(batch)
+            for _ in range(runs):
+                for name, model in built.items():
+                    t0 = time.perf_counter()
+                    model.plan(batch)
+                    times[name].append(time.perf_counter() - t0)
+        per_batch[str(b)] = {name: round(1000 * statistics.median(t) / b, 3) for name, t in times.items()}
+    reference = models[-1]
+
+    def ratios(ms: dict[str, float]) -> dict[str, float]:
+        return {f"{name}/{reference}": round(ms[name] / ms[reference], 3) for name in models[:-1]}
+
+    first = str(batch_sizes[0])
+    return {"benchmark": "latency", "profile": profile, "threads": threads, "runs": runs,
+            "backbone": backbone or "registry default", "latency_ms_by_batch": per_batch,
+            "ratios_by_batch": {b: ratios(ms) for b, ms in per_batch.items()}, "batch_size": int(first),
+            "latency_ms": per_batch[first], "ratios": ratios(per_batch[first])}
+
+
 def _newest_run(root: Path) -> Path:
     runs = sorted(root.rglob("version_*"), key=lambda p: p.stat().st_mtime)
     if not runs:
@@ -208,21 +256,26 @@ def _newest_run(root: Path) -> Path:
     return runs[-1]
 
 
-def bench_schedule(configs: list[str], out: str = "outputs/schedule") -> dict:
+def bench_schedule(configs: list[str], out: str = "outputs/schedule", test: bool = True,
+                   seed: int | None = None) -> dict:
     """A zoo config's default schedule as a user runs it: ``mapworld fit`` (timed, wall clock), then
     ``mapworld test`` on the whole test split with the best checkpoint (val PDMS). Planners with
-    nothing to train are only tested. Each command runs in its own process, as from a shell."""
+    nothing to train are only tested. Each command runs in its own process, as from a shell.
+    ``seed`` replaces the config's ``seed_everything``; ``test=False`` stops after fit. The last
+    validation's summary (PDMS, EPDMS, open-loop and multi-modal metrics) is reported as ``val``."""
     import subprocess
     import sys
 
     root = Path(out)
     layers = [a for c in configs for a in ("--config", c)]
     common = [f"--trainer.logger.init_args.save_dir={root}", "--trainer.enable_progress_bar=false"]
+    if seed is not None:
+        common.append(f"--seed_everything={seed}")
     command = [sys.executable, "-m", "mapworld"]
     start = time.perf_counter()
     fit = subprocess.run([*command, "fit", *layers, *common], capture_output=True, text=True)
     fit_s = time.perf_counter() - start
-    result = {"benchmark": "schedule", "configs": configs}
+    result = {"benchmark": "schedule", "configs": configs, "seed": seed}
     ckpt = []
     if "nothing to train" not in fit.stdout:
         if fit.returncode:
@@ -235,11 +288,14 @@ def bench_schedule(configs: list[str], out: str = "outputs/schedule") -> dict:
             val = [float(r["val/pdms"]) for r in csv.DictReader(f) if r.get("val/pdms")]
         summary = json.loads((run / "val_scores" / "summary.json").read_text())
         result.update(fit_s=round(fit_s, 1), fit_run=str(run), val_pdms_best=max(val), val_pdms_curve=val,
-                      val_scenes=summary["scenes"])
+                      val_scenes=summary["scenes"],
+                      val={k: round(v, 4) for k, v in summary.items() if isinstance(v, float)})
         ckpt = [f"--ckpt_path={ckpt[-1]}"]
-    test = subprocess.run([*command, "test", *layers, *common, *ckpt], capture_output=True, text=True)
-    if test.returncode:
-        raise RuntimeError(f"test failed:\n{test.stderr[-3000:]}")
+    if not test:
+        return result
+    tested = subprocess.run([*command, "test", *layers, *common, *ckpt], capture_output=True, text=True)
+    if tested.returncode:
+        raise RuntimeError(f"test failed:\n{tested.stderr[-3000:]}")
     summary = json.loads((_newest_run(root) / "test_scores" / "summary.json").read_text())
     result.update({f"test_{k}": summary[k] for k in ("pdms", "epdms", "scenes")})
     return result

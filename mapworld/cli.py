@@ -23,6 +23,7 @@ def _bench(args: argparse.Namespace) -> None:
         bench_breakdown,
         bench_cache,
         bench_data,
+        bench_latency,
         bench_schedule,
         bench_score,
         bench_sensor_ablation,
@@ -32,7 +33,14 @@ def _bench(args: argparse.Namespace) -> None:
 
     if args.what != "sensors" and args.n is None:
         args.n = 200
-    if args.what == "score":
+    if args.what != "latency" and args.runs is None:
+        args.runs = 3
+    if args.what == "latency":
+        if not args.models:
+            raise ValueError("bench latency: --models <name> [<name> ...] is required (mapworld.list_models())")
+        print_result(bench_latency(args.models, profile=args.profile, batch_sizes=tuple(args.batch_sizes),
+                                   runs=args.runs or 30, threads=args.threads, backbone=args.backbone))
+    elif args.what == "score":
         print_result(bench_score(n=args.n, runs=args.runs, seed=args.seed))
     elif args.what == "sensors":
         if not args.config or not args.ckpt:
@@ -41,7 +49,7 @@ def _bench(args: argparse.Namespace) -> None:
     elif args.what == "schedule":
         if not args.config:
             raise ValueError("bench schedule: --config zoo/<model>.yaml is required")
-        print_result(bench_schedule(args.config, out=args.out))
+        print_result(bench_schedule(args.config, out=args.out, test=not args.no_test, seed=args.train_seed))
     elif args.what == "train":
         if not args.config:
             raise ValueError("bench train: --config zoo/<model>.yaml is required")
@@ -113,18 +121,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-sensors", action="store_true", help="skip the camera strip and the LiDAR panel")
     p.set_defaults(func=_preview)
     b = sub.add_parser("bench", help="benchmarks; the last line printed is JSON")
-    b.add_argument("what", choices=["data", "score", "train", "schedule", "sensors"],
+    b.add_argument("what", choices=["data", "score", "train", "schedule", "sensors", "latency"],
                    help="schedule: fit a zoo config on its default schedule (timed), then test its best checkpoint; "
-                        "sensors: PDMS of a checkpoint with the camera or the LiDAR blanked")
+                        "sensors: PDMS of a checkpoint with the camera or the LiDAR blanked; "
+                        "latency: inference ms per sample of registered models, ratios to the last one")
+    b.add_argument("--models", nargs="+", help="latency: registered model names; ratios are against the last")
+    b.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 8], help="latency: batch sizes")
+    b.add_argument("--threads", type=int, default=2, help="latency: intra-op threads for every model")
+    b.add_argument("--backbone", help="latency: timm encoder for both branches (default: each model's own)")
     b.add_argument("--config", action="append", help="train: zoo / overlay configs, in layering order")
     b.add_argument("--steps", type=int, default=30, help="train: timed optimisation steps")
     b.add_argument("--out", default="outputs/schedule", help="schedule: where the runs are written")
+    b.add_argument("--no-test", action="store_true", help="schedule: stop after fit (val metrics only)")
+    b.add_argument("--train-seed", type=int, default=None, help="schedule: seed_everything for the run (default: the config's)")
     b.add_argument("--ckpt", help="sensors: the checkpoint to evaluate")
     b.add_argument("--split", default="test", choices=["val", "test"], help="sensors: the split to evaluate")
     b.add_argument("--profile", default="default")
     b.add_argument("--n", type=int, default=None,
                    help="training samples (data) or val scenes (score) per run (default 200); sensors: scenes (default all)")
-    b.add_argument("--runs", type=int, default=3)
+    b.add_argument("--runs", type=int, default=None, help="repetitions (default 3; latency: 30 timed rounds)")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--no-sensors", action="store_true", help="world, targets and scene context only")
     b.add_argument("--from-cache", metavar="DIR", help="read rate of a feature cache instead")
@@ -170,14 +185,22 @@ def build_parser() -> argparse.ArgumentParser:
 LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
 
 
-def resolve_model_profile(config) -> str | None:
-    """A model with a ``profile`` argument left at null takes the data source's sensor profile;
-    returns a message when both are set and differ (the input sizes would not match)."""
+def resolve_model_from_data(config) -> str | None:
+    """Model arguments left at null that describe the data take the data source's values: ``profile``
+    (the sensor profile) and ``future_bev_horizons`` (the horizons of targets.future_bev_semantic).
+    Returns a message when both sides set a profile and they differ (the input sizes would not match)."""
     model_args = config.get("model.init_args")
-    if model_args is None or "profile" not in model_args:
-        return None
     source = config.get("data.init_args.source")
-    data_profile = source.get("init_args.profile") if hasattr(source, "get") else None
+    if model_args is None or not hasattr(source, "get"):
+        return None
+    if "future_bev_horizons" in model_args and model_args.future_bev_horizons is None:
+        world = source.get("init_args.world")
+        horizons = world.get("future_bev_horizons") if hasattr(world, "get") else None
+        if horizons is not None:
+            model_args.future_bev_horizons = list(horizons)
+    if "profile" not in model_args:
+        return None
+    data_profile = source.get("init_args.profile")
     if model_args.profile is None:
         model_args.profile = data_profile
     elif data_profile is not None and model_args.profile != data_profile:
@@ -211,7 +234,7 @@ def lightning_cli(args: list[str], run: bool = True):
 
         def before_instantiate_classes(self) -> None:
             config = self.config[self.subcommand] if self.subcommand else self.config
-            problem = resolve_model_profile(config)
+            problem = resolve_model_from_data(config)
             if problem:
                 self.parser.error(problem)
 

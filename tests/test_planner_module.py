@@ -112,9 +112,15 @@ def test_resuming_mid_epoch_ends_with_the_same_weights(tmp_path):
         return DrivingDataModule(WorldSource(WorldConfig(train_size=48, val_size=4), profile="tiny"), batch_size=4,
                                  seed=3)
 
+    class Interrupt(L.Callback):
+        def on_train_batch_end(self, trainer, *_):
+            if trainer.global_step == 7:
+                trainer.should_stop = True
+
     def run(steps, callbacks=(), ckpt_path=None):
         L.seed_everything(0)
-        model = mapworld.create_model("ego_mlp", hidden_dim=32, lr=1e-3)
+        # a warm-up + cosine schedule, so the resumed run must also restore the scheduler's step
+        model = mapworld.create_model("ego_mlp", hidden_dim=32, lr=1e-3, lr_schedule="cosine", warmup_steps=3)
         trainer = L.Trainer(accelerator="cpu", max_steps=steps, logger=False, enable_progress_bar=False,
                             limit_val_batches=0, default_root_dir=tmp_path, callbacks=list(callbacks),
                             enable_checkpointing=bool(callbacks), deterministic=True)
@@ -122,9 +128,20 @@ def test_resuming_mid_epoch_ends_with_the_same_weights(tmp_path):
         return model
 
     straight = run(18)  # 12 batches per epoch: 1.5 epochs
-    run(7, [ModelCheckpoint(dirpath=tmp_path / "ck", every_n_train_steps=7)])  # interrupted mid-epoch
+    run(18, [ModelCheckpoint(dirpath=tmp_path / "ck", every_n_train_steps=7), Interrupt()])  # stops mid-epoch
     [ckpt] = list((tmp_path / "ck").glob("*.ckpt"))
     resumed = run(18, [ModelCheckpoint(dirpath=tmp_path / "ck2")], ckpt_path=ckpt)
     diff = max((p - q).abs().max().item() for p, q in zip(straight.parameters(), resumed.parameters(), strict=True))
     assert diff <= 1e-6
     assert not torch.equal(straight.mlp[0].weight, mapworld.create_model("ego_mlp", hidden_dim=32).mlp[0].weight)
+
+
+def test_lr_schedule_warms_up_then_decays_to_zero_and_unknown_schedules_are_refused():
+    from mapworld.models.planner import lr_factor
+
+    assert [lr_factor(s, 10, 2, "cosine") for s in (0, 1)] == [0.5, 1.0]
+    assert lr_factor(2, 10, 2, "cosine") == pytest.approx(1.0) and lr_factor(6, 10, 2, "cosine") == pytest.approx(0.5)
+    assert lr_factor(10, 10, 2, "cosine") == pytest.approx(0.0)
+    assert lr_factor(9, 10, 2, "constant") == 1.0 and lr_factor(0, 10, 4, "constant") == 0.25
+    with pytest.raises(ValueError, match="lr_schedule: unknown schedule 'step'"):
+        mapworld.create_model("ego_mlp", lr_schedule="step")

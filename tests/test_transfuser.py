@@ -31,9 +31,11 @@ def test_paper_profile_is_navsims_transfuser():
     with torch.no_grad():
         bev_map, fused = backbone(batch["features"]["camera"], batch["features"]["lidar"])
         keyval = model.state_tokens(fused, batch["features"]["ego_status"])
-        out = model.plan(batch)
+        inference = model.plan(batch)  # eval: the plan only, no training heads
+        out = model.train().plan(batch)
     assert tuple(fused.shape) == (1, 512, 8, 8) and tuple(bev_map.shape) == (1, 64, 64, 64)
     assert tuple(keyval.shape) == (1, 65, 256)
+    assert set(inference) == {"trajectory"}
     assert {k: tuple(v.shape) for k, v in out.items()} == {
         "trajectory": (1, 8, 3), "agent_states": (1, 30, 5), "agent_labels": (1, 30), "bev_semantic": (1, 7, 128, 256)}
     assert out["trajectory"][..., 2].abs().max() < math.pi and out["agent_states"][..., :2].abs().max() < 32

@@ -11,7 +11,9 @@ model:
     image_backbone: resnet18
     lidar_backbone: resnet18
     image_weights: false
-    lr: 3.0e-4  # NAVSIM: 1e-4 at batch 64 for 100 epochs; the short CPU schedule learns faster at 3e-4, batch 8
+    lr: 3.0e-4  # NAVSIM: 1e-4 constant at batch 64 for 100 epochs; the short CPU schedule learns faster at 3e-4, batch 8
+    lr_schedule: cosine  # ... and ends on a decayed lr instead of NAVSIM's constant one
+    warmup_steps: 50
 data:
   class_path: mapworld.data.datamodule.DrivingDataModule
   init_args:
@@ -25,8 +27,8 @@ data:
 trainer:
   accelerator: cpu
   max_epochs: 1
-  limit_train_batches: 1152  # 9 216 samples of the shuffled train split (measured: 16.6 min on 2 cores, docs/models.md)
-  val_check_interval: 0.3334  # every 384 batches
+  limit_train_batches: 960  # 7 680 samples of the shuffled train split (docs/models.md: the measured time)
+  val_check_interval: 0.5  # every 480 batches
   limit_val_batches: 8  # validation during training on a fixed subset of val (64 scenes); test uses the whole split
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger

@@ -39,14 +39,15 @@ class MetricSuite(torch.nn.Module):
                                    batch["targets"]["alt_trajectories"], None if modes is None else probs)
 
     def write(self, directory: str | Path, extra: dict | None = None, on_this_rank: bool = True) -> dict[str, float]:
-        """Every aggregate (over all processes), with the per-scene CSV and JSON summary written where
+        """Every aggregate (over all processes), with the per-scene CSV and a JSON summary of every
+        aggregate (PDMS, EPDMS, open-loop, multi-modal) written where
         ``on_this_rank``. Call it on every process under DDP: the states are gathered."""
         rows, values = self.scores.results()
-        if on_this_rank:
-            write_results(rows, {**values, **(extra or {}), "scenes": len(rows)}, directory)
         values.update({k: float(v) for k, v in self.openloop.compute().items()})
         if self.multimodal.scenes > 0:
             values.update({k: float(v) for k, v in self.multimodal.compute().items()})
+        if on_this_rank:
+            write_results(rows, {**values, **(extra or {}), "scenes": len(rows)}, directory)
         return values
 
     def reset(self) -> None:

@@ -23,9 +23,8 @@ class EgoStatusMLP(PlannerModule):
     targets = ("targets.trajectory",)
 
     def __init__(self, hidden_dim: int = 512, lr: float = 1e-4, **kwargs):
-        super().__init__(**kwargs)
+        super().__init__(lr=lr, **kwargs)
         self.save_hyperparameters()
-        self.lr = lr
         self.mlp = nn.Sequential(
             nn.Linear(8, hidden_dim), nn.ReLU(),
             nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
@@ -40,6 +39,3 @@ class EgoStatusMLP(PlannerModule):
     def loss(self, output: PlannerOutput, batch: dict) -> dict[str, torch.Tensor]:
         l1 = nn.functional.l1_loss(output["trajectory"], batch["targets"]["trajectory"].float())
         return {"loss": l1, "trajectory_l1": l1.detach()}
-
-    def configure_optimizers(self):
-        return torch.optim.Adam(self.parameters(), lr=self.lr)

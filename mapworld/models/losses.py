@@ -52,3 +52,37 @@ def in_camera_cone(gt_states: torch.Tensor, gt_valid: torch.Tensor, max_angle: f
     without LiDAR only what the front cameras see is supervised)."""
     bearing = torch.atan2(gt_states[..., 1], gt_states[..., 0])
     return gt_valid.bool() & (bearing.abs() <= max_angle)
+
+
+def closest_mode(modes: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Index of the mode (B, K, T, >=2) whose waypoints are nearest the target (B, T, >=2) by mean
+    Euclidean distance over xy: the winner that takes the regression loss. (B,) long, no gradient."""
+    with torch.no_grad():
+        return (modes[..., :2] - target[:, None, :, :2]).norm(dim=-1).mean(-1).argmin(-1)
+
+
+def multimodal_trajectory_loss(logits: torch.Tensor, modes: torch.Tensor, target: torch.Tensor,
+                               positive: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(classification, regression) for one decoder layer, DiffusionDrive's ``LossComputer``:
+    sigmoid focal loss (gamma 2, alpha 0.25, mean over B x K) of the logits (B, K) against the
+    one-hot positive mode, and L1 of the positive mode's poses (B, T, 3) to the target. Unweighted."""
+    from torchvision.ops import sigmoid_focal_loss
+
+    one_hot = F.one_hot(positive, logits.shape[1]).to(logits.dtype)
+    cls = sigmoid_focal_loss(logits, one_hot, alpha=0.25, gamma=2.0, reduction="mean")
+    chosen = modes[torch.arange(len(modes), device=modes.device), positive]
+    return cls, F.l1_loss(chosen, target)
+
+
+def path_integral_loss(future_logits: torch.Tensor, path_weights: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """MAP-World eq. 12-13: sum_k p_k CE(B^_k, B_gt), averaged over the batch.
+
+    ``future_logits`` (B, M, NH, C, H, W) are the world model's future BEV semantics for M
+    trajectories at NH horizons, ``path_weights`` (B, M) their weights p_k and ``target``
+    (B, NH, H, W) the true future maps; CE is the mean over pixels and horizons of each path.
+    """
+    b, m, nh, c, h, w = future_logits.shape
+    expanded = target[:, None].expand(b, m, nh, h, w).reshape(-1, h, w)
+    ce = F.cross_entropy(future_logits.reshape(-1, c, h, w), expanded, reduction="none")
+    per_path = ce.reshape(b, m, -1).mean(-1)
+    return (path_weights.to(per_path.dtype) * per_path).sum(-1).mean()

@@ -150,7 +150,8 @@ class TransfuserBackbone(nn.Module):
     """Image + LiDAR encoders fused by a GPT after each of four stages (NAVSIM's ``TransfuserBackbone``).
 
     ``forward(image, lidar)`` returns ``(bev_feature_upscale, fused)``: the top-down BEV map
-    (B, ``bev_channels``, LH / 4, LW / 4) and the last LiDAR stage (B, C, LH / 32, LW / 32).
+    (B, ``bev_channels``, LH / 4, LW / 4), or None with ``top_down=False``, and the last LiDAR
+    stage (B, C, LH / 32, LW / 32).
     With ``latent`` (NAVSIM's latent TransFuser) the LiDAR input is a learned tensor and the
     ``lidar`` argument is ignored.
     """
@@ -205,7 +206,8 @@ class TransfuserBackbone(nn.Module):
         lidar = lidar + F.interpolate(lidar_out, size=lidar.shape[2:], mode="bilinear", align_corners=False)
         return image, lidar
 
-    def forward(self, image: torch.Tensor, lidar: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, image: torch.Tensor, lidar: torch.Tensor | None = None,
+                top_down: bool = True) -> tuple[torch.Tensor | None, torch.Tensor]:
         if self.latent:
             lidar = self.lidar_latent.expand(image.shape[0], -1, -1, -1)
         elif lidar is None:
@@ -216,6 +218,8 @@ class TransfuserBackbone(nn.Module):
             image = self._run(self.image_encoder, image_stage, image)
             lidar = self._run(self.lidar_encoder, lidar_stage, lidar)
             image, lidar = self._fuse(image, lidar, i)
+        if not top_down:
+            return None, lidar
         p5 = F.relu(self.c5_conv(lidar))
         p4 = F.relu(self.up_conv5(self.upsample(p5)))
         return F.relu(self.up_conv4(self.upsample2(p4))), lidar

@@ -13,10 +13,18 @@ multi-modal metrics, logged under ``val/`` or ``test/`` and written as ``per_sce
 ``summary.json`` in ``<log_dir>/<stage>_scores/``. ``predict`` returns tokens with trajectories.
 Learned planners implement :meth:`PlannerModule.loss`; planners with nothing to learn set
 ``trainable = False``.
+
+Optimiser recipe (shared, so every planner's YAML sets it the same way): Adam (AdamW when
+``weight_decay`` > 0) at ``lr``; ``lr_schedule`` ``constant`` (NAVSIM's recipe) or ``cosine``
+(decay to 0 over the run's optimiser steps, ``trainer.estimated_stepping_batches``), both after
+``warmup_steps`` of linear warm-up, stepped every batch. LightningCLI's own ``optimizer:`` /
+``lr_scheduler:`` config keys replace this recipe entirely when given.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 from pathlib import Path
 
 import lightning as L
@@ -27,6 +35,19 @@ from ..data.contract import Dims, validate_keys
 from ..metrics.suite import MetricSuite
 
 PlannerOutput = dict[str, torch.Tensor]
+LR_SCHEDULES = ("constant", "cosine")
+
+
+def lr_factor(step: int, total_steps: int, warmup_steps: int, schedule: str) -> float:
+    """The multiplier on the base lr at optimiser step ``step``: linear warm-up over
+    ``warmup_steps``, then 1 (``constant``) or 0.5 (1 + cos(pi p)) with p the fraction of the
+    remaining steps done (``cosine``)."""
+    if step < warmup_steps:
+        return (step + 1) / warmup_steps
+    if schedule == "constant":
+        return 1.0
+    p = min(1.0, (step - warmup_steps) / max(1, total_steps - warmup_steps))
+    return 0.5 * (1.0 + math.cos(math.pi * p))
 
 
 class PlannerModule(L.LightningModule):
@@ -36,8 +57,12 @@ class PlannerModule(L.LightningModule):
     inputs: tuple[str, ...] = ()  # contract keys plan() reads, checked before every step
     targets: tuple[str, ...] = ()  # contract keys loss() reads, checked before every training step
 
-    def __init__(self, human_penalty_filter: bool = True, max_scored_modes: int = 6, bev_images: int = 4):
+    def __init__(self, human_penalty_filter: bool = True, max_scored_modes: int = 6, bev_images: int = 4,
+                 lr: float = 1e-4, weight_decay: float = 0.0, lr_schedule: str = "constant", warmup_steps: int = 0):
         super().__init__()
+        if lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule: unknown schedule {lr_schedule!r}; choose from {', '.join(LR_SCHEDULES)}")
+        self.lr, self.weight_decay, self.lr_schedule, self.warmup_steps = lr, weight_decay, lr_schedule, warmup_steps
         self.bev_images = bev_images
         self.metrics = torch.nn.ModuleDict({stage: MetricSuite(human_penalty_filter, max_scored_modes)
                                             for stage in ("val", "test")})
@@ -73,6 +98,18 @@ class PlannerModule(L.LightningModule):
         paths = self.inputs + (self.targets if training else ())
         profile = getattr(self, "profile", None)
         validate_keys(batch, paths, self.input_dims, context=f" (model built for profile {profile!r})" if profile else "")
+
+    def configure_optimizers(self):
+        """The shared recipe (see the module docstring)."""
+        cls = torch.optim.AdamW if self.weight_decay > 0 else torch.optim.Adam
+        optimizer = cls(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
+        if self.lr_schedule == "constant" and self.warmup_steps == 0:
+            return optimizer
+        total = int(self.trainer.estimated_stepping_batches)
+        factor = functools.partial(lr_factor, total_steps=total, warmup_steps=self.warmup_steps,
+                                   schedule=self.lr_schedule)
+        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
 
     # -- Lightning steps --------------------------------------------------------------------------
     def forward(self, batch: dict) -> PlannerOutput:

@@ -22,6 +22,7 @@ inputs (``camera``, ``lidar``) for sensor ablations.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -40,6 +41,15 @@ BEV_CLASSES = 7
 SENSORS = ("camera", "lidar")
 
 
+class Perception(NamedTuple):
+    """What :meth:`TransFuser.perceive` gives the planning heads."""
+
+    bev_map: torch.Tensor | None  # (B, bev_channels, LH / 4, LW / 4) top-down BEV map; None when not needed
+    keyval: torch.Tensor  # (B, h * w + 1, d) F_state: BEV tokens + ego-status token, with positions
+    ego_query: torch.Tensor  # (B, d) the decoded trajectory query (MAP-World's F_ego)
+    agent_queries: torch.Tensor  # (B, num_agents, d) the decoded agent queries (F_Agent)
+
+
 @register_model("transfuser")
 class TransFuser(PlannerModule):
     latent = False
@@ -52,7 +62,7 @@ class TransFuser(PlannerModule):
                  agent_class_weight: float = 10.0, agent_box_weight: float = 1.0, bev_semantic_weight: float = 10.0,
                  latent_agent_angle: float = 4 * math.pi / 9, lr: float = 1e-4, blank_sensors: list[str] | None = None,
                  **kwargs):
-        super().__init__(**kwargs)
+        super().__init__(lr=lr, **kwargs)
         self.profile = profile or "default"
         self.save_hyperparameters()
         self.hparams.profile = self.profile  # resolved, so a checkpoint rebuilds the same sizes
@@ -60,7 +70,6 @@ class TransFuser(PlannerModule):
         if unknown:
             raise ValueError(f"blank_sensors: unknown sensor {unknown[0]!r}; choose from {', '.join(SENSORS)}")
         self.blank_sensors = tuple(blank_sensors or ())
-        self.lr = lr
         p = get_profile(self.profile)
         self._dims = Dims.of(p)
         self.backbone = TransfuserBackbone(
@@ -83,37 +92,59 @@ class TransFuser(PlannerModule):
     def input_dims(self) -> Dims:
         return self._dims
 
-    def plan(self, batch: dict) -> PlannerOutput:
+    def perceive(self, batch: dict) -> Perception:
+        """Backbone, F_state and the query decoder: the part every TransFuser-based planner shares."""
         f = batch["features"]
         camera, lidar = f["camera"].float(), None if self.latent else f["lidar"].float()
         if "camera" in self.blank_sensors:
             camera = torch.zeros_like(camera)
         if "lidar" in self.blank_sensors and lidar is not None:
             lidar = torch.zeros_like(lidar)
-        bev_map, fused = self.backbone(camera, lidar)
+        bev_map, fused = self.backbone(camera, lidar, top_down=self.needs_bev_map)
         keyval = self.state_tokens(fused, f["ego_status"].float())
         queries = self.decoder(self.query_embedding.weight[None].expand(len(keyval), -1, -1), keyval)
-        agent_states, agent_logits = self.agent_head(queries[:, 1:])
-        return {"trajectory": self.trajectory_head(queries[:, 0]), "agent_states": agent_states,
-                "agent_labels": agent_logits, "bev_semantic": self.bev_semantic_head(bev_map)}
+        return Perception(bev_map, keyval, queries[:, 0], queries[:, 1:])
 
-    def loss(self, output: PlannerOutput, batch: dict) -> dict[str, torch.Tensor]:
+    @property
+    def needs_bev_map(self) -> bool:
+        """The top-down BEV map feeds only the BEV semantic head here, which inference skips."""
+        return self.training
+
+    def auxiliary(self, perception: Perception) -> PlannerOutput:
+        """Agent boxes and BEV semantics, the training signals of the perception (run in training only:
+        inference needs just the plan)."""
+        if not self.training:
+            return {}
+        agent_states, agent_logits = self.agent_head(perception.agent_queries)
+        return {"agent_states": agent_states, "agent_labels": agent_logits,
+                "bev_semantic": self.bev_semantic_head(perception.bev_map)}
+
+    def plan(self, batch: dict) -> PlannerOutput:
+        perception = self.perceive(batch)
+        return {"trajectory": self.trajectory_head(perception.ego_query), **self.auxiliary(perception)}
+
+    def perception_loss(self, output: PlannerOutput, batch: dict) -> dict[str, torch.Tensor]:
+        """Unweighted agent class (BCE), agent box (L1) and BEV semantic (CE) terms."""
         t, h = batch["targets"], self.hparams
         valid = t["agent_labels"]
         if self.latent:
             valid = in_camera_cone(t["agent_states"], valid, h.latent_agent_angle)
-        trajectory = F.l1_loss(output["trajectory"], t["trajectory"].float())
         agent_class, agent_box = agent_detection_loss(output["agent_states"], output["agent_labels"],
                                                       t["agent_states"].float(), valid,
                                                       h.agent_class_weight, h.agent_box_weight)
-        bev = F.cross_entropy(output["bev_semantic"], t["bev_semantic"])
-        total = (h.trajectory_weight * trajectory + h.agent_class_weight * agent_class
-                 + h.agent_box_weight * agent_box + h.bev_semantic_weight * bev)
-        return {"loss": total, "trajectory": trajectory.detach(), "agent_class": agent_class.detach(),
-                "agent_box": agent_box.detach(), "bev_semantic": bev.detach()}
+        return {"agent_class": agent_class, "agent_box": agent_box,
+                "bev_semantic": F.cross_entropy(output["bev_semantic"], t["bev_semantic"])}
 
-    def configure_optimizers(self):
-        return torch.optim.Adam(self.parameters(), lr=self.lr)
+    def weighted_perception_loss(self, terms: dict[str, torch.Tensor]) -> torch.Tensor:
+        h = self.hparams
+        return (h.agent_class_weight * terms["agent_class"] + h.agent_box_weight * terms["agent_box"]
+                + h.bev_semantic_weight * terms["bev_semantic"])
+
+    def loss(self, output: PlannerOutput, batch: dict) -> dict[str, torch.Tensor]:
+        terms = self.perception_loss(output, batch)
+        terms["trajectory"] = F.l1_loss(output["trajectory"], batch["targets"]["trajectory"].float())
+        total = self.hparams.trajectory_weight * terms["trajectory"] + self.weighted_perception_loss(terms)
+        return {"loss": total, **{k: v.detach() for k, v in terms.items()}}
 
 
 @register_model("ltf")

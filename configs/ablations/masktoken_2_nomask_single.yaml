@@ -1,0 +1,9 @@
+# `tab:masktoken` of ../shared/paper/map_world.tex: row 2, no mask tokens, no path integral, Traj-World 1 (the most confident of K = 10 modes); 2 decoder layers
+#   mapworld fit --config zoo/map_world.yaml --config configs/ablations/masktoken_2_nomask_single.yaml
+# zoo: zoo/map_world.yaml
+model:
+  init_args:
+    trajectory_decoder_layers: 2
+    world_model_mask_tokens: false
+    path_integral: false
+    num_modes: 10

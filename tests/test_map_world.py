@@ -1,0 +1,183 @@
+"""MAP-World and MAP-only: every ablation's shapes, the path-integral loss and its gradients, the
+world model staying out of inference, diverse modes from the noise, overfitting, bad options."""
+
+import pathlib
+
+import pytest
+import torch
+import yaml
+
+from mapworld.cli import lightning_cli
+from mapworld.data.contract import collate, to_torch
+from mapworld.data.world import EmbeddedWorld, WorldConfig
+from mapworld.metrics.multimodal import scene_metrics, true_futures
+from mapworld.models import create_model
+from mapworld.models.losses import path_integral_loss
+
+ROOT = pathlib.Path(__file__).parents[1]
+ABLATIONS = sorted((ROOT / "configs" / "ablations").glob("*.yaml"))
+SMALL = {"profile": "tiny", "image_backbone": "resnet18", "lidar_backbone": "resnet18"}
+
+
+@pytest.fixture(scope="module")
+def world():
+    return EmbeddedWorld(WorldConfig(train_size=8, val_size=4), "tiny", sensors=True)
+
+
+@pytest.fixture(scope="module")
+def train_batch(world):
+    return collate([to_torch(world.sample("train", i)) for i in range(4)])
+
+
+@pytest.fixture(scope="module")
+def val_batch(world):
+    return collate([to_torch(world.sample("val", i)) for i in range(4)])
+
+
+def _model_of(configs: list[pathlib.Path]):
+    layers = [a for c in configs for a in ("--config", str(c))]
+    cli = lightning_cli(["--config", str(ROOT / "zoo" / "map_world.yaml"), *layers,
+                         "--config", str(ROOT / "configs" / "data" / "world_tiny.yaml")], run=False)
+    return cli.model
+
+
+@pytest.mark.parametrize("overlay", ABLATIONS, ids=[p.stem for p in ABLATIONS])
+def test_every_ablation_builds_the_model_its_table_row_describes(overlay, train_batch):
+    torch.manual_seed(0)
+    model = _model_of([overlay])
+    args = yaml.safe_load(overlay.read_text())["model"]["init_args"]
+    h = model.hparams
+    for key, value in args.items():
+        assert (list(h[key]) if isinstance(value, list) else h[key]) == value, key
+    k, layers = h.num_modes, h.trajectory_decoder_layers
+    assert len(model.planner.layers) == layers
+    out = model.train().plan(train_batch)
+    assert tuple(out["modes"].shape) == (4, k, 8, 3) and tuple(out["mode_probs"].shape) == (4, k)
+    assert tuple(out["layer_modes"].shape) == (layers, 4, k, 8, 3)
+    if not h.world_model:
+        assert model.world_model is None and "future_bev_semantic" not in out
+        return
+    paths = k if h.path_integral else 1  # Traj-World: all K modes under the path integral, else the best one
+    assert tuple(out["future_bev_semantic"].shape) == (4, paths, len(h.world_model_horizons), 7, 32, 64)
+    assert model.world_model.mask_tokens == h.world_model_mask_tokens
+    assert torch.isfinite(model.loss(out, train_batch)["loss"])
+
+
+def test_path_integral_loss_is_the_probability_weighted_sum_of_per_path_cross_entropy():
+    # 2 paths, 1 horizon, 2 classes, a 1 x 2 map; path 0 is right everywhere, path 1 half right
+    logits = torch.zeros(1, 2, 1, 2, 1, 2)
+    logits[0, 0, 0, :, 0, 0] = torch.tensor([3.0, 0.0])
+    logits[0, 0, 0, :, 0, 1] = torch.tensor([0.0, 3.0])
+    logits[0, 1, 0, :, 0, :] = torch.tensor([[1.0, 1.0], [0.0, 0.0]])  # class 0 at both cells
+    target = torch.tensor([[[[0, 1]]]])
+    p = torch.tensor([[0.25, 0.75]])
+    ce_right = torch.log1p(torch.exp(torch.tensor(-3.0)))  # -log softmax([3, 0])[0]
+    ce_path0 = ce_right
+    ce_path1 = (torch.log1p(torch.exp(torch.tensor(-1.0))) + torch.log1p(torch.exp(torch.tensor(1.0)))) / 2
+    expected = 0.25 * ce_path0 + 0.75 * ce_path1
+    assert torch.allclose(path_integral_loss(logits, p, target), expected)
+
+
+def test_world_model_loss_reaches_the_confidences_and_the_trajectory_residuals(train_batch):
+    def grads(**options):
+        torch.manual_seed(0)
+        model = create_model("map_world", **SMALL, **options).train()
+        out = model.plan(train_batch)
+        wm = model.loss(out, train_batch)  # terms are detached; differentiate the world-model term itself
+        assert float(wm["world_model"]) > 0
+        future = train_batch["targets"]["future_bev_semantic"][:, model.horizon_index]
+        term = path_integral_loss(out["future_bev_semantic"], out["path_weights"], future)
+        last = model.planner.refinements[-1]
+        cls, reg = torch.autograd.grad(term, [last.cls[-1].weight, last.reg[-1].weight], allow_unused=True)
+        return cls, reg
+
+    cls, reg = grads()
+    assert cls is not None and cls.abs().sum() > 0, "p_k = softmax(T_cls) weights the paths"
+    assert reg is not None and reg.abs().sum() > 0, "the world model is conditioned on T = T_res + P"
+    cls, reg = grads(path_integral=False)  # the most confident mode only: no gradient to the confidences
+    assert (cls is None or cls.abs().sum() == 0) and reg.abs().sum() > 0
+
+
+def test_world_model_never_runs_at_inference(tmp_path, train_batch):
+    torch.manual_seed(0)
+    model = create_model("map_world", **SMALL)
+    calls = []
+    model.world_model.register_forward_hook(lambda *_: calls.append(1))
+    model.train().plan(train_batch)
+    assert len(calls) == 1
+    model.eval()
+    with torch.no_grad():
+        out = model.plan(train_batch)
+        model.predict_step(train_batch, 0)
+    assert len(calls) == 1 and "future_bev_semantic" not in out
+    assert set(out) == {"trajectory", "modes", "mode_probs"}
+
+
+def test_noise_spreads_the_modes_over_the_true_futures_and_noise_zero_collapses_them(val_batch):
+    """Four val scenes, 80 steps on targets drawn from each scene's true futures (the log and the
+    K_gt alternatives): the noise-perturbed mode queries give modes metres apart, noise 0 gives K
+    copies of one trajectory (eq. 6: q^(k) = q~ + psi(0) for every k)."""
+    futures = true_futures(val_batch["targets"]["trajectory"], val_batch["targets"]["alt_trajectories"])
+    scores = {}
+    for noise in (1.0, 0.0):
+        torch.manual_seed(0)
+        model = create_model("map_world", **SMALL, noise_scale=noise, num_modes=6, trajectory_decoder_layers=2)
+        opt = torch.optim.AdamW(model.parameters(), lr=5e-4)
+        g = torch.Generator().manual_seed(0)
+        for _ in range(80):
+            pick = torch.randint(0, futures.shape[1], (len(futures),), generator=g)
+            targets = {**val_batch["targets"], "trajectory": futures[torch.arange(len(futures)), pick]}
+            batch = {**val_batch, "targets": targets}
+            loss = model.loss(model.plan(batch), batch)["loss"]
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            out = model.eval().plan(val_batch)
+        scores[noise] = {k: float(v.mean()) for k, v in scene_metrics(out["modes"].double(), futures.double(),
+                                                                         out["mode_probs"].double()).items()}
+    assert scores[0.0]["mm_diversity"] < 1e-6 and scores[0.0]["mm_collapse"] == 1.0, scores
+    assert scores[1.0]["mm_diversity"] > 1.0 and scores[1.0]["mm_collapse"] < 0.5, scores
+
+
+def test_overfitting_one_batch_drives_the_loss_down(train_batch):
+    batch = {g: {k: v[:2] for k, v in train_batch[g].items()} for g in ("features", "targets")}
+    torch.manual_seed(0)
+    model = create_model("map_world", **SMALL, fusion_dropout=0.0, num_modes=4)
+    for module in model.modules():
+        if isinstance(module, torch.nn.Dropout):
+            module.p = 0.0
+    opt = torch.optim.Adam(model.parameters(), lr=3e-4)
+    first = None
+    for _ in range(100):
+        terms = model.loss(model.plan(batch), batch)
+        opt.zero_grad()
+        terms["loss"].backward()
+        opt.step()
+        first = first or {k: float(v.detach()) for k, v in terms.items()}
+    with torch.no_grad():
+        last = {k: float(v) for k, v in model.loss(model.plan(batch), batch).items()}
+    assert last["loss"] < 0.1 * first["loss"], (first, last)
+    assert last["trajectory_reg"] < 0.1 * first["trajectory_reg"], (first, last)
+    assert last["world_model"] < first["world_model"], (first, last)
+
+
+@pytest.mark.parametrize(("options", "message"), [
+    ({"num_modes": 0}, "num_modes=0"),
+    ({"noise_scale": -1.0}, "noise_scale=-1.0"),
+    ({"world_model_horizons": (6.0,)}, r"world_model_horizons: 6.0 s is beyond the data's future"),
+    ({"world_model_horizons": (3.0,)}, r"world_model_horizons: 3.0 s is not among the data's future_bev_horizons"),
+    ({"history_steps": 6}, r"history_steps=6: the data's features.history has 4 poses"),
+    ({"trajectory_decoder_layers": 0}, "trajectory_decoder_layers=0"),
+])
+def test_bad_options_fail_at_construction_naming_the_option(options, message):
+    with pytest.raises(ValueError, match=message):
+        create_model("map_world", **SMALL, **options)
+
+
+def test_map_only_has_no_world_model_and_four_modes(train_batch):
+    model = create_model("map_only", **SMALL)
+    assert model.world_model is None and model.hparams.num_modes == 4
+    assert "targets.future_bev_semantic" not in model.targets
+    out = model.train().plan(train_batch)
+    assert tuple(out["modes"].shape) == (4, 4, 8, 3) and "world_model" not in model.loss(out, train_batch)

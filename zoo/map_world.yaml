@@ -1,0 +1,54 @@
+# MAP-World (../shared/paper/map_world.tex, section 3): TransFuser perception, masked action planning
+# with K = 10 noise-perturbed mode queries and 3 trajectory-decoder layers, and the path-integral world
+# model (4 s ahead, 2 layers) that trains the modes and their probabilities; mapworld fit --config zoo/map_world.yaml
+# This is the CPU schedule on the embedded world's `default` profile (docs/models.md: the measured time).
+# The paper's recipe (paper profile, ResNet-34s, AdamW 6e-4, batch 256 over 2 GPUs, 100 epochs):
+#   --config zoo/map_world.yaml --config configs/recipes/map_world_gpu.yaml
+# Every ablation of the paper: --config zoo/map_world.yaml --config configs/ablations/<table>_<row>.yaml
+seed_everything: 0
+model:
+  class_path: mapworld.models.map_world.MAPWorld
+  init_args:
+    profile: null  # follows the data source
+    future_bev_horizons: null  # follows the data source (targets.future_bev_semantic)
+    image_backbone: resnet18
+    lidar_backbone: resnet18
+    image_weights: false
+    num_modes: 10
+    trajectory_decoder_layers: 3
+    noise_scale: 1.0
+    world_model: true
+    path_integral: true
+    world_model_mask_tokens: true
+    world_model_horizons: [4.0]
+    lr: 6.0e-4  # the paper's AdamW lr
+    weight_decay: 1.0e-4
+    lr_schedule: cosine
+    warmup_steps: 50
+data:
+  class_path: mapworld.data.datamodule.DrivingDataModule
+  init_args:
+    batch_size: 8
+    num_workers: 2
+    source:
+      class_path: mapworld.data.datamodule.WorldSource
+      init_args:
+        profile: default
+        sensors: true
+trainer:
+  accelerator: cpu
+  max_epochs: 1
+  limit_train_batches: 640
+  val_check_interval: 0.5
+  limit_val_batches: 8  # validation during training on a fixed subset of val (64 scenes); test uses the whole split
+  logger:
+    class_path: lightning.pytorch.loggers.CSVLogger
+    init_args:
+      save_dir: outputs
+      name: map_world
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        monitor: val/pdms
+        mode: max
+        save_last: true
