@@ -181,3 +181,18 @@ def test_map_only_has_no_world_model_and_four_modes(train_batch):
     assert "targets.future_bev_semantic" not in model.targets
     out = model.train().plan(train_batch)
     assert tuple(out["modes"].shape) == (4, 4, 8, 3) and "world_model" not in model.loss(out, train_batch)
+
+
+def test_checkpoint_round_trip_gives_the_same_modes(tmp_path, train_batch):
+    import lightning as L
+
+    torch.manual_seed(0)
+    model = create_model("map_world", **SMALL, num_modes=3, trajectory_decoder_layers=1).eval()
+    trainer = L.Trainer(accelerator="cpu", logger=False, enable_progress_bar=False)
+    trainer.strategy.connect(model)
+    trainer.save_checkpoint(tmp_path / "m.ckpt")
+    loaded = type(model).load_from_checkpoint(tmp_path / "m.ckpt").eval()
+    with torch.no_grad():
+        a, b = model.plan(train_batch), loaded.plan(train_batch)
+    assert loaded.hparams.profile == "tiny" and loaded.hparams.future_bev_horizons == (2.0, 4.0)
+    assert torch.equal(a["modes"], b["modes"]) and torch.equal(a["mode_probs"], b["mode_probs"])
