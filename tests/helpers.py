@@ -103,3 +103,18 @@ def drive(speed, y=-1.75):
     s = torch.zeros(1, 41, 11, dtype=torch.float64)
     s[0, :, 0], s[0, :, 1], s[0, :, 3] = speed * t, y, speed
     return s
+
+
+def overfit(model: torch.nn.Module, batch: dict, steps: int, lr: float = 3e-4) -> tuple[dict, dict]:
+    """Adam on one batch for ``steps`` steps: the loss terms (floats) at the first step and after the last."""
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    first = None
+    for _ in range(steps):
+        terms = model.loss(model.plan(batch), batch)
+        opt.zero_grad()
+        terms["loss"].backward()
+        opt.step()
+        first = first or {k: float(v.detach()) for k, v in terms.items()}
+    with torch.no_grad():
+        last = {k: float(v) for k, v in model.loss(model.plan(batch), batch).items()}
+    return first, last

@@ -6,6 +6,7 @@ import pathlib
 import pytest
 import torch
 import yaml
+from helpers import overfit
 
 from mapworld.cli import lightning_cli
 from mapworld.data.contract import collate, to_torch
@@ -147,16 +148,7 @@ def test_overfitting_one_batch_drives_the_loss_down(train_batch):
     for module in model.modules():
         if isinstance(module, torch.nn.Dropout):
             module.p = 0.0
-    opt = torch.optim.Adam(model.parameters(), lr=3e-4)
-    first = None
-    for _ in range(100):
-        terms = model.loss(model.plan(batch), batch)
-        opt.zero_grad()
-        terms["loss"].backward()
-        opt.step()
-        first = first or {k: float(v.detach()) for k, v in terms.items()}
-    with torch.no_grad():
-        last = {k: float(v) for k, v in model.loss(model.plan(batch), batch).items()}
+    first, last = overfit(model, batch, 100)
     assert last["loss"] < 0.1 * first["loss"], (first, last)
     assert last["trajectory_reg"] < 0.1 * first["trajectory_reg"], (first, last)
     assert last["world_model"] < first["world_model"], (first, last)

@@ -6,6 +6,7 @@ import math
 
 import pytest
 import torch
+from helpers import overfit
 
 from mapworld.data.contract import ContractError, collate, to_torch
 from mapworld.data.world import EmbeddedWorld, WorldConfig
@@ -85,16 +86,7 @@ def test_overfitting_one_batch_drives_the_loss_near_zero(tiny_batch):
     torch.manual_seed(0)
     model = create_model("transfuser", profile="tiny", image_backbone="resnet18", lidar_backbone="resnet18",
                          fusion_dropout=0.0)
-    opt = torch.optim.Adam(model.parameters(), lr=3e-4)
-    first = None
-    for _ in range(120):
-        terms = model.loss(model.plan(batch), batch)
-        opt.zero_grad()
-        terms["loss"].backward()
-        opt.step()
-        first = first or {k: float(v.detach()) for k, v in terms.items()}
-    with torch.no_grad():
-        last = {k: float(v) for k, v in model.loss(model.plan(batch), batch).items()}
+    first, last = overfit(model, batch, 120)
     assert last["loss"] < 0.1 * first["loss"], (first, last)
     assert last["trajectory"] < 0.05 * first["trajectory"] and last["agent_class"] < 0.05, (first, last)
 
