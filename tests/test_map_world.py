@@ -11,7 +11,7 @@ from helpers import overfit
 from mapworld.cli import lightning_cli
 from mapworld.data.contract import collate, to_torch
 from mapworld.data.world import EmbeddedWorld, WorldConfig
-from mapworld.metrics.multimodal import scene_metrics, true_futures
+from mapworld.metrics.multimodal import COVERAGE_RADIUS, scene_metrics, true_futures
 from mapworld.models import create_model
 from mapworld.models.losses import path_integral_loss
 
@@ -22,17 +22,12 @@ SMALL = {"profile": "tiny", "image_backbone": "resnet18", "lidar_backbone": "res
 
 @pytest.fixture(scope="module")
 def world():
-    return EmbeddedWorld(WorldConfig(train_size=8, val_size=4), "tiny", sensors=True)
+    return EmbeddedWorld(WorldConfig(train_size=8, val_size=8), "tiny", sensors=True)
 
 
 @pytest.fixture(scope="module")
 def train_batch(world):
     return collate([to_torch(world.sample("train", i)) for i in range(4)])
-
-
-@pytest.fixture(scope="module")
-def val_batch(world):
-    return collate([to_torch(world.sample("val", i)) for i in range(4)])
 
 
 def _model_of(configs: list[pathlib.Path]):
@@ -114,31 +109,50 @@ def test_world_model_never_runs_at_inference(tmp_path, train_batch):
     assert set(out) == {"trajectory", "modes", "mode_probs"}
 
 
-def test_noise_spreads_the_modes_over_the_true_futures_and_noise_zero_collapses_them(val_batch):
-    """Four val scenes, 80 steps on targets drawn from each scene's true futures (the log and the
-    K_gt alternatives): the noise-perturbed mode queries give modes metres apart, noise 0 gives K
-    copies of one trajectory (eq. 6: q^(k) = q~ + psi(0) for every k)."""
-    futures = true_futures(val_batch["targets"]["trajectory"], val_batch["targets"]["alt_trajectories"])
+@pytest.fixture(scope="module")
+def multimodal_batch(world):
+    """The 4 of the first 8 tiny val scenes whose true futures are the most spread (the fewest of
+    them end within the coverage radius of their mean end point): scenes where one trajectory
+    cannot cover the futures and K modes can."""
+    samples = [to_torch(world.sample("val", i)) for i in range(8)]
+
+    def mean_cover(s):
+        ends = true_futures(s["targets"]["trajectory"][None], s["targets"]["alt_trajectories"][None])[0, :, -1, :2]
+        return float((torch.linalg.vector_norm(ends - ends.mean(0), dim=-1) <= COVERAGE_RADIUS).float().mean())
+
+    chosen = sorted(range(8), key=lambda i: (mean_cover(samples[i]), i))[:4]
+    return collate([samples[i] for i in chosen])
+
+
+def test_noise_makes_the_modes_cover_the_true_futures_better_than_noise_zero(multimodal_batch):
+    """160 steps on targets drawn from each scene's true futures (the log and the K_gt
+    alternatives), then the metric suite's multi-modal metrics: with noise 1 the modes are metres
+    apart and cover the futures (coverage, min ADE over them) better than noise 0, whose K modes
+    are copies of one trajectory (eq. 6: q^(k) = q~ + psi(0) for every k)."""
+    batch0 = multimodal_batch
+    futures = true_futures(batch0["targets"]["trajectory"], batch0["targets"]["alt_trajectories"])
     scores = {}
     for noise in (1.0, 0.0):
         torch.manual_seed(0)
         model = create_model("map_world", **SMALL, noise_scale=noise, num_modes=6, trajectory_decoder_layers=2)
         opt = torch.optim.AdamW(model.parameters(), lr=5e-4)
         g = torch.Generator().manual_seed(0)
-        for _ in range(80):
+        for _ in range(160):
             pick = torch.randint(0, futures.shape[1], (len(futures),), generator=g)
-            targets = {**val_batch["targets"], "trajectory": futures[torch.arange(len(futures)), pick]}
-            batch = {**val_batch, "targets": targets}
+            targets = {**batch0["targets"], "trajectory": futures[torch.arange(len(futures)), pick]}
+            batch = {**batch0, "targets": targets}
             loss = model.loss(model.plan(batch), batch)["loss"]
             opt.zero_grad()
             loss.backward()
             opt.step()
         with torch.no_grad():
-            out = model.eval().plan(val_batch)
+            out = model.eval().plan(batch0)
         scores[noise] = {k: float(v.mean()) for k, v in scene_metrics(out["modes"].double(), futures.double(),
                                                                          out["mode_probs"].double()).items()}
     assert scores[0.0]["mm_diversity"] < 1e-6 and scores[0.0]["mm_collapse"] == 1.0, scores
     assert scores[1.0]["mm_diversity"] > 1.0 and scores[1.0]["mm_collapse"] < 0.5, scores
+    assert scores[1.0]["mm_coverage"] > scores[0.0]["mm_coverage"] + 0.2, scores
+    assert scores[1.0]["mm_min_ade_true"] < scores[0.0]["mm_min_ade_true"] - 0.3, scores
 
 
 def test_overfitting_one_batch_drives_the_loss_down(train_batch):
@@ -161,6 +175,7 @@ def test_overfitting_one_batch_drives_the_loss_down(train_batch):
     ({"world_model_horizons": (3.0,)}, r"world_model_horizons: 3.0 s is not among the data's future_bev_horizons"),
     ({"history_steps": 6}, r"history_steps=6: the data's features.history has 4 poses"),
     ({"trajectory_decoder_layers": 0}, "trajectory_decoder_layers=0"),
+    ({"confidence_loss": "hinge"}, "confidence_loss=.hinge.: choose one of"),
 ])
 def test_bad_options_fail_at_construction_naming_the_option(options, message):
     with pytest.raises(ValueError, match=message):

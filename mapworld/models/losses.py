@@ -61,15 +61,23 @@ def closest_mode(modes: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         return (modes[..., :2] - target[:, None, :, :2]).norm(dim=-1).mean(-1).argmin(-1)
 
 
+CONFIDENCE_LOSSES = ("focal", "softmax")
+
+
 def multimodal_trajectory_loss(logits: torch.Tensor, modes: torch.Tensor, target: torch.Tensor,
-                               positive: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+                               positive: torch.Tensor, confidence: str = "focal") -> tuple[torch.Tensor, torch.Tensor]:
     """(classification, regression) for one decoder layer, DiffusionDrive's ``LossComputer``:
     sigmoid focal loss (gamma 2, alpha 0.25, mean over B x K) of the logits (B, K) against the
-    one-hot positive mode, and L1 of the positive mode's poses (B, T, 3) to the target. Unweighted."""
+    one-hot positive mode, and L1 of the positive mode's poses (B, T, 3) to the target. Unweighted.
+    ``confidence="softmax"`` replaces the focal term by the cross-entropy of softmax(logits)
+    against the positive (the multiple-choice loss of MTR/MultiPath)."""
     from torchvision.ops import sigmoid_focal_loss
 
-    one_hot = F.one_hot(positive, logits.shape[1]).to(logits.dtype)
-    cls = sigmoid_focal_loss(logits, one_hot, alpha=0.25, gamma=2.0, reduction="mean")
+    if confidence == "softmax":
+        cls = F.cross_entropy(logits, positive)
+    else:
+        one_hot = F.one_hot(positive, logits.shape[1]).to(logits.dtype)
+        cls = sigmoid_focal_loss(logits, one_hot, alpha=0.25, gamma=2.0, reduction="mean")
     chosen = modes[torch.arange(len(modes), device=modes.device), positive]
     return cls, F.l1_loss(chosen, target)
 

@@ -21,9 +21,10 @@ Where the paper is silent, this implementation chooses (options named in bracket
 
 1. *Winner mode.* Per decoder layer the mode nearest the expert (mean xy distance) takes the
    L1 loss and is the focal-loss positive (no anchors exist to pick it by, as DiffusionDrive does).
-2. *Confidences.* T_cls are logits trained with DiffusionDrive's sigmoid focal loss; the path
-   weights p_k of eq. 13 and ``mode_probs`` are their softmax over the K modes, so the world-model
-   term is an expectation (sigmoid weights could all be driven to 0 to cancel it).
+2. *Confidences* [``confidence_loss``]: T_cls are logits trained with DiffusionDrive's sigmoid
+   focal loss (``focal``) or the softmax cross-entropy over the K modes (``softmax``); the path
+   weights p_k of eq. 13 and ``mode_probs`` are their softmax over the K modes either way, so the
+   world-model term is an expectation (sigmoid weights could all be driven to 0 to cancel it).
 3. *psi and the noise* [``noise_dim``, ``noise_scale``, ``resample_noise``]: psi = Linear-ReLU-Linear
    from a ``noise_dim``-d z^(k) ~ N(0, I) scaled by the noise factor (appendix table 9). By
    default the K draws are made once (a buffer seeded by ``noise_seed``) and used in training and
@@ -64,7 +65,7 @@ from torch import nn
 from ..data.contract import Dims
 from ..data.profiles import get_profile
 from ..data.world.config import WorldConfig
-from .losses import closest_mode, multimodal_trajectory_loss, path_integral_loss
+from .losses import CONFIDENCE_LOSSES, closest_mode, multimodal_trajectory_loss, path_integral_loss
 from .mode_decoder import ModeDecoderLayer, ModeRefinement, PlanningBEV
 from .planner import PlannerOutput
 from .registry import register_model
@@ -195,12 +196,12 @@ class MAPWorld(TransFuser):
                  world_model_horizons: tuple[float, ...] = (4.0,),
                  future_bev_horizons: tuple[float, ...] | None = None, world_model_weight: float = 1.0,
                  trajectory_weight: float = 12.0, trajectory_cls_weight: float = 10.0,
-                 trajectory_reg_weight: float = 8.0, agent_class_weight: float = 10.0,
+                 trajectory_reg_weight: float = 8.0, confidence_loss: str = "focal", agent_class_weight: float = 10.0,
                  agent_box_weight: float = 1.0, bev_semantic_weight: float = 14.0, lr: float = 6e-4,
                  weight_decay: float = 1e-4, lr_schedule: str = "cosine", **kwargs):
         data_horizons = tuple(float(h) for h in (future_bev_horizons or WorldConfig.future_bev_horizons))
         _check_options(num_modes, trajectory_decoder_layers, noise_scale, history_steps, world_model_horizons,
-                       data_horizons)
+                       data_horizons, confidence_loss)
         super().__init__(trajectory_weight=trajectory_weight, agent_class_weight=agent_class_weight,
                          agent_box_weight=agent_box_weight, bev_semantic_weight=bev_semantic_weight, lr=lr,
                          weight_decay=weight_decay, lr_schedule=lr_schedule, **kwargs)
@@ -275,7 +276,8 @@ class MAPWorld(TransFuser):
         terms = self.perception_loss(output, batch)
         cls_sum = reg_sum = 0.0
         for logits, modes in zip(output["layer_logits"], output["layer_modes"], strict=True):
-            cls, reg = multimodal_trajectory_loss(logits, modes, expert, closest_mode(modes, expert))
+            cls, reg = multimodal_trajectory_loss(logits, modes, expert, closest_mode(modes, expert),
+                                                  h.confidence_loss)
             cls_sum, reg_sum = cls_sum + cls, reg_sum + reg
         terms["trajectory_cls"], terms["trajectory_reg"] = cls_sum, reg_sum
         total = (h.trajectory_weight * (h.trajectory_cls_weight * cls_sum + h.trajectory_reg_weight * reg_sum)
@@ -296,7 +298,9 @@ class MAPOnly(MAPWorld):
 
 
 def _check_options(num_modes: int, layers: int, noise_scale: float, history_steps: int,
-                   horizons: tuple[float, ...], data_horizons: tuple[float, ...]) -> None:
+                   horizons: tuple[float, ...], data_horizons: tuple[float, ...], confidence_loss: str) -> None:
+    if confidence_loss not in CONFIDENCE_LOSSES:
+        raise ValueError(f"confidence_loss={confidence_loss!r}: choose one of {list(CONFIDENCE_LOSSES)}")
     if num_modes < 1:
         raise ValueError(f"num_modes={num_modes}: need at least 1 mode")
     if layers < 1:

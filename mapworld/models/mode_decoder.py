@@ -8,7 +8,8 @@ Liao et al., "DiffusionDrive: Truncated Diffusion Model for End-to-End Autonomou
   top-down map and fused with it per pixel (``bev_proj``);
 * :class:`WaypointBEVAttention`: cross-attention that reads the BEV at each mode's own
   waypoints by bilinear sampling (``GridSampleCrossBEVAttention``: no learned offsets, pure
-  PyTorch), weighted by a per-query softmax over the waypoints;
+  PyTorch), weighted by a per-query softmax over the waypoints; in eval mode its 3x3 value
+  projection is evaluated only at the pixels the waypoints touch (:func:`sample_projected`);
 * :class:`ModeDecoderLayer`: BEV attention, then attention to the agent queries, then an FFN;
 * :class:`ModeRefinement`: per mode a confidence logit and (T, 3) poses.
 
@@ -46,10 +47,48 @@ class PlanningBEV(nn.Module):
         return self.proj(fused).permute(0, 3, 1, 2)
 
 
+def sample_projected(conv: nn.Conv2d, bev: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+    """``grid_sample(relu(conv(bev)), grid)`` (bilinear, zero padding, ``align_corners=False``)
+    computed at only the pixels the sample points touch: (B, C, H, W), (B, K, P, 2) -> (B, C', K, P).
+
+    A bilinear sample is sum_c w_c v(pixel_c) over its 4 corner pixels (w_c = 0 off the map), so
+    the convolution is needed at the distinct corner pixels only: each is one 3x3 patch times the
+    flattened kernel. The same function as the dense form; at inference the 8 waypoints of K modes
+    touch far fewer pixels than the map has, and no weight reordering is paid.
+    """
+    b, c, h, w = bev.shape
+    kh, kw = conv.kernel_size
+    ph, pw = conv.padding
+    x = ((grid[..., 0] + 1) * w - 1) / 2  # column, pixel units (align_corners=False)
+    y = ((grid[..., 1] + 1) * h - 1) / 2  # row
+    x0, y0 = x.floor(), y.floor()
+    corners = [(y0 + dy, x0 + dx, (1 - (y - y0 - dy).abs()) * (1 - (x - x0 - dx).abs()))
+               for dy in (0, 1) for dx in (0, 1)]
+    rows = torch.stack([r for r, _, _ in corners], -1)  # (B, K, P, 4)
+    cols = torch.stack([q for _, q, _ in corners], -1)
+    weights = torch.stack([wt for _, _, wt in corners], -1)
+    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+    weights = weights * inside
+    batch = torch.arange(b, device=bev.device).view(b, 1, 1, 1).expand_as(rows)
+    pixel = (batch * h + rows.clamp(0, h - 1).long()) * w + cols.clamp(0, w - 1).long()
+    unique, index = torch.unique(pixel, return_inverse=True)
+    ub, rest = unique // (h * w), unique % (h * w)
+    ur, uc = rest // w, rest % w
+    padded = F.pad(bev, (pw, pw, ph, ph))
+    dr = torch.arange(kh, device=bev.device).view(1, kh, 1)
+    dc = torch.arange(kw, device=bev.device).view(1, 1, kw)
+    patches = padded.permute(0, 2, 3, 1)[ub[:, None, None], ur[:, None, None] + dr, uc[:, None, None] + dc]
+    patches = patches.permute(0, 3, 1, 2).reshape(len(unique), c * kh * kw)  # (in, kh, kw) order, as the kernel
+    values = F.relu(F.linear(patches, conv.weight.reshape(conv.out_channels, -1), conv.bias))  # (U, C')
+    sampled = (values[index] * weights[..., None].to(values.dtype)).sum(-2)  # (B, K, P, C')
+    return sampled.permute(0, 3, 1, 2)
+
+
 class WaypointBEVAttention(nn.Module):
     """Mode features (B, K, d) read the BEV (B, d, H, W) at their waypoints (B, K, P, 2):
     value = ReLU(conv3x3(BEV)) sampled at (y, x) / ``bev_range``; weights = softmax over the P
-    points of a zero-initialised linear map of the query; residual + dropout."""
+    points of a zero-initialised linear map of the query; residual + dropout. Training runs the
+    dense convolution then ``grid_sample``, eval the equal :func:`sample_projected`."""
 
     def __init__(self, d_model: int, num_points: int, bev_range: float = 32.0, dropout: float = 0.1):
         super().__init__()
@@ -65,8 +104,12 @@ class WaypointBEVAttention(nn.Module):
 
     def forward(self, queries: torch.Tensor, points: torch.Tensor, bev: torch.Tensor) -> torch.Tensor:
         grid = torch.stack([points[..., 1], points[..., 0]], dim=-1) / self.bev_range  # grid_sample is (col, row)
-        sampled = F.grid_sample(self.value_proj(bev), grid.to(bev.dtype), mode="bilinear", padding_mode="zeros",
-                                align_corners=False)  # (B, d, K, P)
+        grid = grid.to(bev.dtype)
+        if self.training:
+            sampled = F.grid_sample(self.value_proj(bev), grid, mode="bilinear", padding_mode="zeros",
+                                    align_corners=False)  # (B, d, K, P)
+        else:
+            sampled = sample_projected(self.value_proj[0], bev, grid)
         weights = self.attention_weights(queries).softmax(-1)  # (B, K, P)
         read = torch.einsum("bdkp,bkp->bkd", sampled, weights.to(sampled.dtype))
         return queries + self.dropout(self.output_proj(read))
