@@ -107,6 +107,48 @@ def _score(args: argparse.Namespace) -> None:
                                workers=args.workers))
 
 
+def data_from_configs(paths: list[str]):
+    """The data module that ``lightning fit --config P1 --config P2 ...`` would build (the ``data``
+    section of the configs, later ones overriding), without building the model."""
+    from jsonargparse import ArgumentParser
+    from lightning.pytorch import LightningDataModule
+
+    parser = ArgumentParser(parser_mode="omegaconf", exit_on_error=False)
+    parser.add_argument("--config", action="config")
+    parser.add_subclass_arguments(LightningDataModule, "data", required=True)
+    parser.add_argument("--model", type=dict, default=None)
+    parser.add_argument("--trainer", type=dict, default=None)
+    parser.add_argument("--seed_everything", default=None)
+    parser.add_argument("--ckpt_path", default=None)
+    parser.add_argument("--optimizer", type=dict, default=None)
+    parser.add_argument("--lr_scheduler", type=dict, default=None)
+    config = parser.parse_args([a for p in paths for a in ("--config", p)])
+    instantiate = getattr(parser, "instantiate", None) or parser.instantiate_classes  # renamed in 4.49
+    return instantiate(config).data
+
+
+def _anchors(args: argparse.Namespace) -> None:
+    import json
+    import time
+
+    from .models.anchors import anchor_path, cluster_anchors, write_anchors
+
+    if not args.data:
+        raise ValueError("--data: give the config(s) of the run whose training split is clustered")
+    source = data_from_configs(args.data).source
+    split = args.split
+    t0 = time.perf_counter()
+    trajectories = source.expert_trajectories(split, workers=args.workers)
+    t1 = time.perf_counter()
+    anchors = cluster_anchors(trajectories, args.k, args.dims, seed=args.seed)
+    identity = source.identity(split)
+    path = write_anchors(args.out or anchor_path(identity, args.k, args.dims, args.root), anchors, identity, split,
+                         args.dims, len(trajectories))
+    print(json.dumps({"anchors": str(path), "identity": identity, "split": split, "k": args.k, "dims": args.dims,
+                      "samples": len(trajectories), "trajectories_s": round(t1 - t0, 1),
+                      "cluster_s": round(time.perf_counter() - t1, 1)}))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mapworld", description=__doc__)
     parser.epilog = ("training and evaluation: mapworld fit|validate|test|predict --config zoo/<model>.yaml "
@@ -179,6 +221,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="DIR", help="write per_scene.csv and summary.json there")
     s.add_argument("--workers", type=int, default=1, help="sample-generating worker processes")
     s.set_defaults(func=_score)
+    a = sub.add_parser("anchors", help="k-means trajectory anchors of a training split (DiffusionDrive, WoTE)")
+    a.add_argument("--k", type=int, required=True, help="number of anchors (DiffusionDrive 20, WoTE 256)")
+    a.add_argument("--dims", required=True, choices=["xy", "xyh"], help="xy: KMeans (DiffusionDrive); "
+                   "xyh: MiniBatchKMeans (WoTE)")
+    a.add_argument("--data", action="append", metavar="CONFIG", help="the run's config(s), as given to fit")
+    a.add_argument("--split", default="train", choices=["train", "val", "test", "ood"])
+    a.add_argument("--root", default=None, help="data cache directory (default $MAPWORLD_CACHE or ~/.cache/mapworld)")
+    a.add_argument("--out", default=None, help="write here instead of the cache directory")
+    a.add_argument("--workers", type=int, default=2)
+    a.add_argument("--seed", type=int, default=0, help="k-means random_state")
+    a.set_defaults(func=_anchors)
     return parser
 
 

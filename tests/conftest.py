@@ -48,3 +48,21 @@ def val_corpus():
 @pytest.fixture(scope="session")
 def tiny_world():
     return EmbeddedWorld(WorldConfig(train_size=64, val_size=32, test_size=16, ood_size=16), "tiny")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def data_cache(tmp_path_factory):
+    """The data cache directory of the whole session (never the user's ~/.cache), holding the anchor
+    files of configs/data/world_tiny.yaml's training split, built by the real command."""
+    from mapworld.cli import main
+
+    root = tmp_path_factory.mktemp("mapworld_cache")
+    previous = os.environ.get("MAPWORLD_CACHE")
+    os.environ["MAPWORLD_CACHE"] = str(root)
+    tiny = os.path.join(os.path.dirname(__file__), "..", "configs", "data", "world_tiny.yaml")
+    main(["anchors", "--k", "20", "--dims", "xy", "--data", tiny, "--workers", "1"])
+    yield root
+    if previous is None:
+        os.environ.pop("MAPWORLD_CACHE", None)
+    else:
+        os.environ["MAPWORLD_CACHE"] = previous

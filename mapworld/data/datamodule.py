@@ -7,8 +7,10 @@ the NAVSIM source plugs in through the same :class:`DataSource` interface.
 from __future__ import annotations
 
 import abc
+import multiprocessing as mp
 
 import lightning as L
+import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
@@ -27,6 +29,11 @@ class DataSource(abc.ABC):
     @abc.abstractmethod
     def identity(self, split: str) -> str:
         """A hash identifying exactly which samples ``split`` holds (caches record it)."""
+
+    def expert_trajectories(self, split: str, workers: int = 1) -> np.ndarray:
+        """``targets.trajectory`` of every sample of ``split``, (N, 8, 3) in sample order."""
+        dataset = self.dataset(split)
+        return np.stack([np.asarray(dataset[i]["targets"]["trajectory"]) for i in range(len(dataset))])
 
 
 class WorldDataset(Dataset):
@@ -89,6 +96,28 @@ class WorldSource(DataSource):
 
     def identity(self, split: str) -> str:
         return split_identity(self.world, split, self.profile)
+
+    def expert_trajectories(self, split: str, workers: int = 1) -> np.ndarray:
+        """Simulated without rendering (:meth:`EmbeddedWorld.expert_trajectory`); ``workers`` processes."""
+        if split in self.cache:
+            return super().expert_trajectories(split, workers)
+        indices = range(self.world.size(split))
+        if workers > 1:
+            with mp.get_context("fork").Pool(workers, initializer=_init_trajectory_worker,
+                                             initargs=(self.world, self.profile)) as pool:
+                rows = pool.map(_trajectory_in_worker, [(split, i) for i in indices], chunksize=64)
+        else:
+            world = EmbeddedWorld(self.world, self.profile)
+            rows = [world.expert_trajectory(split, i) for i in indices]
+        return np.stack(rows) if rows else np.zeros((0, 8, 3), np.float32)
+
+
+def _init_trajectory_worker(config: WorldConfig, profile: str) -> None:
+    _trajectory_in_worker.world = EmbeddedWorld(config, profile)
+
+
+def _trajectory_in_worker(job: tuple[str, int]) -> np.ndarray:
+    return _trajectory_in_worker.world.expert_trajectory(*job)
 
 
 class EpochPermutation(torch.utils.data.Sampler):

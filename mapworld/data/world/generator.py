@@ -196,6 +196,16 @@ class EmbeddedWorld:
                 "split": split}
         return {"features": features, "targets": targets, "scene": scene, "meta": meta}
 
+    def expert_trajectory(self, split: str, index: int) -> np.ndarray:
+        """``targets.trajectory`` (8, 3) of sample ``(split, index)``, simulated but not rendered
+        (what trajectory anchors are clustered from)."""
+        check_split(split)
+        if not 0 <= index < self.config.size(split):
+            raise IndexError(f"index {index} out of range for split {split!r} of size {self.config.size(split)}")
+        ego = self.draw(split, index)[4]
+        future_k = [K_NOW + FRAME_STEPS * (i + 1) for i in range(NUM_TRAJECTORY)]
+        return poses_to_local(ego[future_k], ego[K_NOW]).astype(np.float32)
+
     def alternatives(self, split, index, plan, sim, roll, agents, ego) -> list[np.ndarray]:
         """``k_gt`` alternative expert pose sequences (T, 3) over the whole window.
 

@@ -1,0 +1,148 @@
+"""Trajectory anchors: k-means centres of the training split's expert futures.
+
+DiffusionDrive clusters the flattened future (x, y) of the training split into 20 centres with
+scikit-learn's ``KMeans`` (``tools/kmeans/kmeans_plan.py`` of its nuScenes branch; the NAVSIM file
+``kmeans_navsim_traj_20.npy`` is (20, 8, 2)); WoTE clusters the flattened (x, y, heading) into 256
+with ``MiniBatchKMeans(random_state=0, batch_size=1000)`` (``scripts/miscs/k_means_trajs.py``).
+Both are reproduced here with a fixed ``random_state``, so the same split gives the same file.
+
+An anchor file records the split identity it was clustered from (``DataSource.identity``), k and
+the dimensions; :func:`load_anchors` refuses a file whose record does not match what the model
+asks for, and names the command that rebuilds it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ANCHOR_DIMS = {"xy": 2, "xyh": 3}
+
+
+def cache_root() -> Path:
+    """The data cache directory: ``$MAPWORLD_CACHE``, else ``~/.cache/mapworld``."""
+    return Path(os.environ.get("MAPWORLD_CACHE") or Path.home() / ".cache" / "mapworld")
+
+
+def anchor_path(identity: str, k: int, dims: str, root: str | Path | None = None) -> Path:
+    """Where the anchors of the split with ``identity`` live: ROOT/anchors/<identity>_k<k>_<dims>.npz."""
+    return Path(root or cache_root()) / "anchors" / f"{identity}_k{k}_{dims}.npz"
+
+
+def build_command(k: int, dims: str) -> str:
+    return f"mapworld anchors --k {k} --dims {dims} --data <the run's config>"
+
+
+def _check(k: int, dims: str) -> None:
+    if dims not in ANCHOR_DIMS:
+        raise ValueError(f"dims={dims!r}: choose one of {list(ANCHOR_DIMS)}")
+    if k < 1:
+        raise ValueError(f"k={k}: need at least 1 anchor")
+
+
+def cluster_anchors(trajectories: np.ndarray, k: int, dims: str, seed: int = 0) -> np.ndarray:
+    """(N, T, 3) expert futures -> (k, T, D) centres: ``KMeans`` on the flattened (x, y) for ``xy``
+    (DiffusionDrive), ``MiniBatchKMeans(batch_size=1000)`` on the flattened (x, y, heading) for
+    ``xyh`` (WoTE); ``random_state=seed``."""
+    from sklearn.cluster import KMeans, MiniBatchKMeans
+
+    _check(k, dims)
+    n, t = trajectories.shape[:2]
+    if n < k:
+        raise ValueError(f"k={k}: the split has only {n} trajectories to cluster")
+    d = ANCHOR_DIMS[dims]
+    x = np.asarray(trajectories, dtype=np.float64)[..., :d].reshape(n, t * d)
+    if dims == "xy":
+        algorithm = KMeans(n_clusters=k, random_state=seed, n_init=1)
+    else:
+        algorithm = MiniBatchKMeans(n_clusters=k, random_state=seed, batch_size=1000, n_init=1)
+    centres = algorithm.fit(x).cluster_centers_
+    return centres.reshape(k, t, d).astype(np.float32)
+
+
+def write_anchors(path: str | Path, anchors: np.ndarray, identity: str, split: str, dims: str,
+                  samples: int) -> Path:
+    """Write atomically (a file is there whole or not at all)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    record = {"identity": identity, "split": split, "k": int(anchors.shape[0]), "dims": dims,
+              "poses": int(anchors.shape[1]), "samples": int(samples)}
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as f:
+        np.savez(f, anchors=anchors.astype(np.float32), record=np.array(json.dumps(record)))
+    os.replace(tmp, path)
+    return path
+
+
+def read_record(path: str | Path) -> dict:
+    with np.load(path, allow_pickle=False) as f:
+        return json.loads(str(f["record"]))
+
+
+def load_anchors(path: str | Path, identity: str, k: int, dims: str) -> torch.Tensor:
+    """The (k, T, D) anchors of ``path``, refused when missing or clustered for another split, k or dims."""
+    _check(k, dims)
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"anchors: {path} not found; build it with `{build_command(k, dims)}`")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            record, anchors = json.loads(str(f["record"])), f["anchors"]
+    except (OSError, ValueError, KeyError) as err:
+        raise ValueError(f"anchors: {path} is not an anchor file ({err}); rebuild it with "
+                         f"`{build_command(k, dims)}`") from None
+    for key, want in (("identity", identity), ("k", k), ("dims", dims)):
+        if record.get(key) != want:
+            raise ValueError(f"anchors: {path} was built with {key}={record.get(key)!r} but the model needs "
+                             f"{key}={want!r} (stale or foreign file); rebuild it with `{build_command(k, dims)}`")
+    if anchors.shape[0] != k or anchors.shape[-1] != ANCHOR_DIMS[dims]:
+        raise ValueError(f"anchors: {path} holds an array of shape {anchors.shape}, expected ({k}, T, "
+                         f"{ANCHOR_DIMS[dims]}); rebuild it with `{build_command(k, dims)}`")
+    return torch.from_numpy(anchors.copy())
+
+
+class AnchorSet(torch.nn.Module):
+    """A planner's (k, T, D) anchors as a buffer (so checkpoints carry them) and where they come from.
+
+    ``resolve`` (called from the LightningModule's ``setup``) loads the file for the data module's
+    training split: ``path`` when given, else :func:`anchor_path` of the split's identity. In fit
+    the file must exist and match; in validate / test / predict a checkpoint may bring the anchors
+    instead, so a missing or mismatching file is only reported if nothing else loaded them
+    (``require``).
+    """
+
+    def __init__(self, k: int, dims: str, num_poses: int, path: str | None = None):
+        super().__init__()
+        _check(k, dims)
+        self.k, self.dims, self.path = k, dims, path
+        self.register_buffer("anchors", torch.zeros(k, num_poses, ANCHOR_DIMS[dims]))
+        self.register_buffer("loaded", torch.tensor(False))
+        self._problem: str | None = None
+
+    def resolve(self, datamodule, required: bool) -> None:
+        source = getattr(datamodule, "source", None)
+        if source is None:
+            if required:
+                raise ValueError("anchors: the anchor file is checked against the data module's training split, "
+                                 "but this run has no data module with a source")
+            return
+        identity = source.identity(datamodule.splits["train"])
+        path = Path(self.path) if self.path else anchor_path(identity, self.k, self.dims)
+        try:
+            self.anchors.copy_(load_anchors(path, identity, self.k, self.dims))
+        except (FileNotFoundError, ValueError) as err:
+            if required:
+                raise
+            self._problem = str(err)
+            return
+        self.loaded.fill_(True)
+
+    def require(self) -> torch.Tensor:
+        if not bool(self.loaded):
+            raise RuntimeError(self._problem or f"anchors: none loaded (no anchor file and no checkpoint); build "
+                               f"them with `{build_command(self.k, self.dims)}`")
+        return self.anchors
