@@ -239,7 +239,11 @@ class StateTokens(nn.Module):
         self.status_encoding = nn.Linear(status_dim, d_model)
         self.keyval_embedding = nn.Embedding(grid[0] * grid[1] + 1, d_model)
 
-    def forward(self, fused: torch.Tensor, status: torch.Tensor) -> torch.Tensor:
+    def bev_tokens(self, fused: torch.Tensor) -> torch.Tensor:
+        """The h*w BEV tokens with their positions (F_state without the ego token)."""
         bev = self.bev_downscale(fused).flatten(2).transpose(1, 2)
-        tokens = torch.cat([bev, self.status_encoding(status)[:, None]], dim=1)
-        return tokens + self.keyval_embedding.weight[None]
+        return bev + self.keyval_embedding.weight[None, :-1]
+
+    def forward(self, fused: torch.Tensor, status: torch.Tensor) -> torch.Tensor:
+        ego = self.status_encoding(status)[:, None] + self.keyval_embedding.weight[None, -1:]
+        return torch.cat([self.bev_tokens(fused), ego], dim=1)
