@@ -35,7 +35,7 @@ data:
 trainer:
   accelerator: cpu
   max_epochs: 1
-  limit_train_batches: 640
+  limit_train_batches: 720  # 5 760 samples of the shuffled train split (docs/models.md: the measured time)
   val_check_interval: 0.5
   limit_val_batches: 8  # validation during training on a fixed subset of val (64 scenes); test uses the whole split
   logger:
