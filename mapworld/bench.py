@@ -216,17 +216,17 @@ def bench_latency(models: list[str], profile: str = "default", batch_sizes: tupl
     last model named.
     """
     from .data.contract import collate, to_torch
+    from .data.datamodule import DrivingDataModule, WorldSource
     from .models import create_model
 
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
     overrides = {"image_backbone": backbone, "lidar_backbone": backbone} if backbone else {}
     built = {name: create_model(name, profile=profile, **overrides).eval() for name in models}
+    data = DrivingDataModule(WorldSource(WorldConfig(), profile))
     for model in built.values():
         if hasattr(model, "anchor_set"):  # the anchors of the default world's training split at this profile
-            from .data.datamodule import DrivingDataModule, WorldSource
-
-            model.anchor_set.resolve(DrivingDataModule(WorldSource(WorldConfig(), profile)), required=True)
+            model.anchor_set.resolve(data, required=True)
     sample = to_torch(EmbeddedWorld(WorldConfig(), profile, sensors=True).sample("val", 0))
     per_batch: dict[str, dict[str, float]] = {}
     for b in batch_sizes:

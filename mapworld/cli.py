@@ -109,20 +109,18 @@ def _score(args: argparse.Namespace) -> None:
 
 def data_from_configs(paths: list[str]):
     """The data module that ``lightning fit --config P1 --config P2 ...`` would build (the ``data``
-    section of the configs, later ones overriding), without building the model."""
+    sections of the configs merged, later ones overriding), without building the model."""
     from jsonargparse import ArgumentParser
     from lightning.pytorch import LightningDataModule
+    from omegaconf import OmegaConf
 
-    parser = ArgumentParser(parser_mode="omegaconf", exit_on_error=False)
-    parser.add_argument("--config", action="config")
+    sections = [OmegaConf.load(p).get("data") for p in paths]
+    merged = OmegaConf.to_container(OmegaConf.merge(*[d for d in sections if d is not None] or [{}]))
+    if not merged:
+        raise ValueError(f"--data: no 'data' section in {', '.join(paths)}")
+    parser = ArgumentParser(exit_on_error=False)
     parser.add_subclass_arguments(LightningDataModule, "data", required=True)
-    parser.add_argument("--model", type=dict, default=None)
-    parser.add_argument("--trainer", type=dict, default=None)
-    parser.add_argument("--seed_everything", default=None)
-    parser.add_argument("--ckpt_path", default=None)
-    parser.add_argument("--optimizer", type=dict, default=None)
-    parser.add_argument("--lr_scheduler", type=dict, default=None)
-    config = parser.parse_args([a for p in paths for a in ("--config", p)])
+    config = parser.parse_object({"data": merged})
     instantiate = getattr(parser, "instantiate", None) or parser.instantiate_classes  # renamed in 4.49
     return instantiate(config).data
 

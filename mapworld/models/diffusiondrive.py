@@ -41,12 +41,11 @@ from torch import nn
 
 from .anchors import AnchorSet
 from .losses import closest_mode, multimodal_trajectory_loss
-from .mode_decoder import ModeDecoderLayer, ModeRefinement, PlanningBEV
+from .mode_decoder import BEV_RANGE, ModeDecoderLayer, ModeRefinement, PlanningBEV
 from .planner import PlannerOutput
 from .registry import register_model
 from .transfuser import NUM_POSES, TransFuser
 
-BEV_RANGE = 32.0
 FRAME_SECONDS = 0.5
 # norm_odo of the public code: x in [-1.2, 55.7] m, y in [-20, 26] m -> [-1, 1]
 X_OFFSET, X_SPAN, Y_OFFSET, Y_SPAN = 1.2, 56.9, 20.0, 46.0
@@ -167,24 +166,9 @@ class DiffusionDrive(TransFuser):
         if self.uses_anchors:
             self.anchor_set.resolve(self.trainer.datamodule, required=stage == "fit")
 
-    def on_fit_start(self) -> None:
-        self._require_anchors()
-
-    def on_validation_start(self) -> None:
-        self._require_anchors()
-
-    def on_test_start(self) -> None:
-        self._require_anchors()
-
-    def on_predict_start(self) -> None:
-        self._require_anchors()
-
-    def _require_anchors(self) -> None:
-        if self.uses_anchors:
-            self.anchor_set.require()
-
     def start_points(self, batch: dict) -> torch.Tensor:
-        """Where the diffusion starts, (B, K, T, 2): the anchors."""
+        """Where the diffusion starts, (B, K, T, 2): the anchors (refused, naming the command, if none
+        were loaded from a file or a checkpoint)."""
         anchors = self.anchor_set.require()
         return anchors[None].expand(len(batch["features"]["ego_status"]), -1, -1, -1)
 
@@ -193,7 +177,6 @@ class DiffusionDrive(TransFuser):
                ego: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """The cascade on normalised noisy points (B, K, T, 2) at time steps ``t`` (B,)."""
         points = denormalise_xy(noisy.clamp(-1, 1))
-        b, k = points.shape[:2]
         features = self.anchor_encoder(sine_embedding(points).flatten(-2))
         time = self.time_mlp(timestep_embedding(t, self.hparams.d_model))[:, None]
         outputs = []

@@ -66,14 +66,13 @@ from ..data.contract import Dims
 from ..data.profiles import get_profile
 from ..data.world.config import WorldConfig
 from .losses import CONFIDENCE_LOSSES, closest_mode, multimodal_trajectory_loss, path_integral_loss
-from .mode_decoder import ModeDecoderLayer, ModeRefinement, PlanningBEV
+from .mode_decoder import BEV_RANGE, ModeDecoderLayer, ModeRefinement, PlanningBEV
 from .planner import PlannerOutput
 from .registry import register_model
 from .transfuser import NUM_POSES, TransFuser
 
 HISTORY_POSES = 4  # features.history: t = -1.5 ... 0 s (docs/contract.md)
 FUTURE_SECONDS = NUM_POSES * 0.5
-BEV_RANGE = 32.0  # half extent of the LiDAR grid, metres
 
 
 def _mlp(d_in: int, d_model: int) -> nn.Sequential:

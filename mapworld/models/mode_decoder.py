@@ -27,6 +27,8 @@ from torch import nn
 
 from .heads import bound_heading
 
+BEV_RANGE = 32.0  # half extent of the LiDAR grid, metres: waypoints / BEV_RANGE are grid_sample coordinates
+
 
 class PlanningBEV(nn.Module):
     """(BEV tokens (B, h*w, d), top-down map (B, C, H4, W4)) -> (B, d, H4, W4): the tokens
@@ -90,7 +92,7 @@ class WaypointBEVAttention(nn.Module):
     points of a zero-initialised linear map of the query; residual + dropout. Training runs the
     dense convolution then ``grid_sample``, eval the equal :func:`sample_projected`."""
 
-    def __init__(self, d_model: int, num_points: int, bev_range: float = 32.0, dropout: float = 0.1):
+    def __init__(self, d_model: int, num_points: int, bev_range: float = BEV_RANGE, dropout: float = 0.1):
         super().__init__()
         self.bev_range = bev_range
         self.value_proj = nn.Sequential(nn.Conv2d(d_model, d_model, 3, padding=1), nn.ReLU(inplace=True))
@@ -122,7 +124,7 @@ class ModeDecoderLayer(nn.Module):
     ``ffn_residual=False`` is DiffusionDrive's layer as published (``norm3(FFN(x))``)."""
 
     def __init__(self, d_model: int = 256, num_heads: int = 8, d_ffn: int = 1024, num_points: int = 8,
-                 bev_range: float = 32.0, dropout: float = 0.1, context_attention: bool = False,
+                 bev_range: float = BEV_RANGE, dropout: float = 0.1, context_attention: bool = False,
                  ffn_residual: bool = True):
         super().__init__()
         self.bev_attention = WaypointBEVAttention(d_model, num_points, bev_range, dropout)

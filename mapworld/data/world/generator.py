@@ -27,6 +27,7 @@ from .traffic import DT, K_NOW, N_STEPS, Rollout, Simulator, step_index
 NUM_HISTORY = 4  # frames at 2 Hz: t = -1.5, -1.0, -0.5, 0
 NUM_TRAJECTORY = 8  # poses at 0.5 ... 4.0 s
 FRAME_STEPS = 5  # 2 Hz frames in 10 Hz steps
+FUTURE_K = [K_NOW + FRAME_STEPS * (i + 1) for i in range(NUM_TRAJECTORY)]  # steps of targets.trajectory
 MAX_ATTEMPTS = 40
 NUM_TARGET_AGENTS = 30
 AGENT_RANGE = 32.0  # NAVSIM TransFuser: vehicles within +-32 m
@@ -130,10 +131,7 @@ class EmbeddedWorld:
 
     # -- the sample ---------------------------------------------------------------------------
     def sample(self, split: str, index: int) -> dict:
-        check_split(split)
-        size = self.config.size(split)
-        if not 0 <= index < size:
-            raise IndexError(f"index {index} out of range for split {split!r} of size {size}")
+        self._check_index(split, index)
         plan, sim, roll, agents, ego, attempt = self.draw(split, index)
         drawn_agents, drawn_ego = agents, ego  # the alternatives are re-simulated in the drawn frame
         tf = self.global_frame
@@ -157,7 +155,7 @@ class EmbeddedWorld:
             ks = [k - FRAME_STEPS * (NUM_HISTORY - 1 - i) for i in range(NUM_HISTORY)]
             return poses_to_local(ego[ks], ego[k]).astype(np.float32)
 
-        future_k = [K_NOW + FRAME_STEPS * (i + 1) for i in range(NUM_TRAJECTORY)]
+        future_k = FUTURE_K
         bev_map = self.bev_map_layers(plan, origin)
         features = {"ego_status": status(K_NOW), "history": history(K_NOW)}
         if self.sensors:
@@ -199,12 +197,15 @@ class EmbeddedWorld:
     def expert_trajectory(self, split: str, index: int) -> np.ndarray:
         """``targets.trajectory`` (8, 3) of sample ``(split, index)``, simulated but not rendered
         (what trajectory anchors are clustered from)."""
-        check_split(split)
-        if not 0 <= index < self.config.size(split):
-            raise IndexError(f"index {index} out of range for split {split!r} of size {self.config.size(split)}")
+        self._check_index(split, index)
         ego = self.draw(split, index)[4]
-        future_k = [K_NOW + FRAME_STEPS * (i + 1) for i in range(NUM_TRAJECTORY)]
-        return poses_to_local(ego[future_k], ego[K_NOW]).astype(np.float32)
+        return poses_to_local(ego[FUTURE_K], ego[K_NOW]).astype(np.float32)
+
+    def _check_index(self, split: str, index: int) -> None:
+        check_split(split)
+        size = self.config.size(split)
+        if not 0 <= index < size:
+            raise IndexError(f"index {index} out of range for split {split!r} of size {size}")
 
     def alternatives(self, split, index, plan, sim, roll, agents, ego) -> list[np.ndarray]:
         """``k_gt`` alternative expert pose sequences (T, 3) over the whole window.
