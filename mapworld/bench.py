@@ -357,3 +357,45 @@ def bench_sensor_ablation(configs: list[str], ckpt: str, split: str = "test", n:
         result[name] = {g: {"pdms": _mean(r["pdms"] for r in rs), "epdms": _mean(r["epdms"] for r in rs),
                             "scenes": len(rs)} for g, rs in groups.items()}
     return result
+
+
+def bench_diffusion_noise(configs: list[str], ckpt: str, scales: tuple[float, ...] = (1.0, 0.0), split: str = "val",
+                          n: int = 64) -> dict:
+    """How much of its start noise a trained diffusion planner removes: open-loop L2 at 1 and 3 s and
+    the mean second difference of the plan's waypoints (m, 0.5 s apart; the expert's for reference) on
+    the first ``n`` scenes, with the inference noise (DiffusionDrive's truncated step) scaled by each of
+    ``scales``. A plan that inherits the noise has second differences near sqrt(6) x the noise std."""
+    from .cli import lightning_cli
+
+    cli = lightning_cli([a for c in configs for a in ("--config", c)], run=False)
+    model, data = cli.model, cli.datamodule
+    if not hasattr(model, "diffusion"):
+        raise ValueError(f"bench diffusion-noise: {type(model).__name__} is not a diffusion planner")
+    model.load_state_dict(torch.load(ckpt, map_location="cpu", weights_only=False)["state_dict"])
+    model.eval()
+    batches, seen = [], 0
+    for batch in data.val_dataloader() if split == "val" else data.test_dataloader():
+        batches.append(batch)
+        seen += len(batch["meta"]["token"])
+        if seen >= n:
+            break
+
+    def second_difference(xy: torch.Tensor) -> torch.Tensor:
+        return (xy[:, 2:] - 2 * xy[:, 1:-1] + xy[:, :-2]).norm(dim=-1).mean(-1)
+
+    expert = torch.cat([b["targets"]["trajectory"][..., :2] for b in batches])[:n]
+    result = {"benchmark": "diffusion_noise", "configs": configs, "ckpt": ckpt, "split": split, "scenes": len(expert),
+              "expert_second_difference_m": round(float(second_difference(expert).mean()), 3)}
+    add_noise = model.diffusion.add_noise
+    try:
+        for scale in scales:
+            model.diffusion.add_noise = lambda x0, noise, t, s=scale: add_noise(x0, s * noise, t)
+            with torch.no_grad():
+                plans = torch.cat([model.plan(b)["trajectory"][..., :2] for b in batches])[:n]
+            error = (plans - expert).norm(dim=-1)
+            result[f"noise_x{scale:g}"] = {"l2_at_1s": round(float(error[:, 1].mean()), 3),
+                                           "l2_at_3s": round(float(error[:, 5].mean()), 3),
+                                           "second_difference_m": round(float(second_difference(plans).mean()), 3)}
+    finally:
+        model.diffusion.add_noise = add_noise
+    return result

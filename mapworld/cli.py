@@ -23,6 +23,7 @@ def _bench(args: argparse.Namespace) -> None:
         bench_breakdown,
         bench_cache,
         bench_data,
+        bench_diffusion_noise,
         bench_latency,
         bench_schedule,
         bench_score,
@@ -31,7 +32,7 @@ def _bench(args: argparse.Namespace) -> None:
         print_result,
     )
 
-    if args.what != "sensors" and args.n is None:
+    if args.what not in ("sensors", "diffusion-noise") and args.n is None:
         args.n = 200
     if args.what != "latency" and args.runs is None:
         args.runs = 3
@@ -50,6 +51,10 @@ def _bench(args: argparse.Namespace) -> None:
         if not args.config:
             raise ValueError("bench schedule: --config zoo/<model>.yaml is required")
         print_result(bench_schedule(args.config, out=args.out, test=not args.no_test, seed=args.train_seed))
+    elif args.what == "diffusion-noise":
+        if not args.config or not args.ckpt:
+            raise ValueError("bench diffusion-noise: --config zoo/<model>.yaml and --ckpt <checkpoint> are required")
+        print_result(bench_diffusion_noise(args.config, args.ckpt, split=args.split, n=args.n or 64))
     elif args.what == "train":
         if not args.config:
             raise ValueError("bench train: --config zoo/<model>.yaml is required")
@@ -147,6 +152,45 @@ def _anchors(args: argparse.Namespace) -> None:
                       "cluster_s": round(time.perf_counter() - t1, 1)}))
 
 
+def _anchor_scores(args: argparse.Namespace) -> None:
+    import json
+    import sys
+    import time
+
+    from .models.anchors import (
+        anchor_path,
+        anchors_digest,
+        load_anchors,
+        score_anchors,
+        score_path,
+        write_scores,
+    )
+
+    if not args.data:
+        raise ValueError("--data: give the config(s) of the run whose training split is scored")
+    source = data_from_configs(args.data).source
+    identity = source.identity(args.split)
+    anchors = load_anchors(args.anchors or anchor_path(identity, args.k, "xyh", args.root), identity, args.k, "xyh")
+    dataset = source.scoring_dataset(args.split)
+    t0 = time.perf_counter()
+    step = max(1, len(dataset) // args.chunk // 20)
+
+    def progress(done: int, total: int) -> None:
+        if done % step == 0 or done == total:
+            print(f"anchor-scores: {done}/{total} chunks, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+
+    tokens, scores = score_anchors(dataset, anchors, args.workers, args.chunk, progress)
+    seconds = time.perf_counter() - t0
+    digest = anchors_digest(anchors)
+    path = write_scores(args.out or score_path(identity, args.k, digest, args.root), tokens, scores, identity,
+                        args.split, digest, seconds)
+    print(json.dumps({"anchor_scores": str(path), "identity": identity, "split": args.split, "k": args.k,
+                      "samples": len(tokens), "seconds": round(seconds, 1),
+                      "mean": dict(zip(("nc", "dac", "ep", "ttc", "comfort"),
+                                       [round(float(v), 4) for v in scores.reshape(-1, scores.shape[-1]).mean(0)],
+                                       strict=True))}))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mapworld", description=__doc__)
     parser.epilog = ("training and evaluation: mapworld fit|validate|test|predict --config zoo/<model>.yaml "
@@ -161,10 +205,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-sensors", action="store_true", help="skip the camera strip and the LiDAR panel")
     p.set_defaults(func=_preview)
     b = sub.add_parser("bench", help="benchmarks; the last line printed is JSON")
-    b.add_argument("what", choices=["data", "score", "train", "schedule", "sensors", "latency"],
+    b.add_argument("what", choices=["data", "score", "train", "schedule", "sensors", "latency", "diffusion-noise"],
                    help="schedule: fit a zoo config on its default schedule (timed), then test its best checkpoint; "
                         "sensors: PDMS of a checkpoint with the camera or the LiDAR blanked; "
-                        "latency: inference ms per sample of registered models, ratios to the last one")
+                        "latency: inference ms per sample of registered models, ratios to the last one; "
+                        "diffusion-noise: how much start noise a trained DiffusionDrive removes")
     b.add_argument("--models", nargs="+", help="latency: registered model names; ratios are against the last")
     b.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 8], help="latency: batch sizes")
     b.add_argument("--threads", type=int, default=2, help="latency: intra-op threads for every model")
@@ -174,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", default="outputs/schedule", help="schedule: where the runs are written")
     b.add_argument("--no-test", action="store_true", help="schedule: stop after fit (val metrics only)")
     b.add_argument("--train-seed", type=int, default=None, help="schedule: seed_everything for the run (default: the config's)")
-    b.add_argument("--ckpt", help="sensors: the checkpoint to evaluate")
+    b.add_argument("--ckpt", help="sensors, diffusion-noise: the checkpoint to evaluate")
     b.add_argument("--split", default="test", choices=["val", "test"], help="sensors: the split to evaluate")
     b.add_argument("--profile", default="default")
     b.add_argument("--n", type=int, default=None,
@@ -230,6 +275,17 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--workers", type=int, default=2)
     a.add_argument("--seed", type=int, default=0, help="k-means random_state")
     a.set_defaults(func=_anchors)
+    r = sub.add_parser("anchor-scores", help="NC, DAC, EP, TTC and comfort of every xyh anchor on every sample of "
+                       "a training split (WoTE's simulation-reward targets)")
+    r.add_argument("--k", type=int, required=True, help="number of anchors (the xyh file of `mapworld anchors`)")
+    r.add_argument("--data", action="append", metavar="CONFIG", help="the run's config(s), as given to fit")
+    r.add_argument("--split", default="train", choices=["train", "val", "test", "ood"])
+    r.add_argument("--anchors", default=None, help="anchor file (default: the cache's file for the split)")
+    r.add_argument("--root", default=None, help="data cache directory (default $MAPWORLD_CACHE or ~/.cache/mapworld)")
+    r.add_argument("--out", default=None, help="write here instead of the cache directory")
+    r.add_argument("--workers", type=int, default=2)
+    r.add_argument("--chunk", type=int, default=16, help="samples scored together")
+    r.set_defaults(func=_anchor_scores)
     return parser
 
 

@@ -53,7 +53,8 @@ def tiny_world():
 @pytest.fixture(scope="session", autouse=True)
 def data_cache(tmp_path_factory):
     """The data cache directory of the whole session (never the user's ~/.cache), holding the anchor
-    files of configs/data/world_tiny.yaml's training split, built by the real command."""
+    files of configs/data/world_tiny.yaml's training split (DiffusionDrive's, WoTE's with its anchor
+    scores), built by the real commands."""
     from mapworld.cli import main
 
     root = tmp_path_factory.mktemp("mapworld_cache")
@@ -61,6 +62,8 @@ def data_cache(tmp_path_factory):
     os.environ["MAPWORLD_CACHE"] = str(root)
     tiny = os.path.join(os.path.dirname(__file__), "..", "configs", "data", "world_tiny.yaml")
     main(["anchors", "--k", "20", "--dims", "xy", "--data", tiny, "--workers", "1"])
+    main(["anchors", "--k", "64", "--dims", "xyh", "--data", tiny, "--workers", "1"])
+    main(["anchor-scores", "--k", "64", "--data", tiny, "--workers", "2"])
     yield root
     if previous is None:
         os.environ.pop("MAPWORLD_CACHE", None)

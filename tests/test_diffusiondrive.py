@@ -52,13 +52,13 @@ def test_anchor_command_is_deterministic_and_records_its_split(tmp_path, capsys)
     a = load_anchors(tmp_path / "a.npz", identity, 6, "xyh")
     b = load_anchors(tmp_path / "b.npz", identity, 6, "xyh")
     assert a.shape == (6, 8, 3) and torch.equal(a, b)
-    assert outs[0]["identity"] == identity and outs[0]["samples"] == 32
+    assert outs[0]["identity"] == identity and outs[0]["samples"] == 64
     futures = source.expert_trajectories("train")
     assert np.allclose(cluster_anchors(futures, 6, "xyh"), a.numpy(), atol=1e-6)
     # KMeans (xy) centres are the means of the futures nearest them (a converged Lloyd fixed point)
     centres = cluster_anchors(futures, 6, "xy")
     assert centres.shape == (6, 8, 2)
-    flat = futures[..., :2].reshape(32, 1, -1)
+    flat = futures[..., :2].reshape(len(futures), 1, -1)
     labels = ((flat - centres.reshape(1, 6, -1)) ** 2).sum(-1).argmin(1)
     for j in set(labels.tolist()):
         assert np.allclose(futures[labels == j, :, :2].mean(0), centres[j], atol=1e-3)
@@ -182,3 +182,17 @@ def test_extra_starts_from_the_constant_velocity_extrapolation_with_one_mode(bat
     for bad, message in (({"num_modes": 4}, "num_modes=4"), ({"anchors": "a.npz"}, "anchors=")):
         with pytest.raises(ValueError, match=message):
             create_model("diffusiondrive_extra", **SMALL, **bad)
+
+
+def test_diffusion_noise_bench_sees_an_untrained_plan_inherit_its_start_noise(tmp_path):
+    from mapworld.bench import bench_diffusion_noise
+    from mapworld.cli import lightning_cli
+
+    configs = [str(ROOT / "zoo" / "diffusiondrive.yaml"), TINY]
+    model = lightning_cli([a for c in configs for a in ("--config", c)], run=False).model
+    model.anchor_set.resolve(data_from_configs([TINY]), required=True)
+    torch.save({"state_dict": model.state_dict()}, tmp_path / "untrained.ckpt")  # the anchors go with the weights
+    r = bench_diffusion_noise(configs, str(tmp_path / "untrained.ckpt"), n=4)
+    assert r["scenes"] == 4 and set(r) >= {"noise_x1", "noise_x0", "expert_second_difference_m"}
+    # untrained, the offsets are small: the plan keeps the per-waypoint noise of the truncated step
+    assert r["noise_x1"]["second_difference_m"] > 2 * r["noise_x0"]["second_difference_m"]

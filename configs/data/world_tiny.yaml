@@ -10,7 +10,7 @@ data:
       init_args:
         profile: tiny
         world:
-          train_size: 32
+          train_size: 64  # at least the 64 anchors WoTE's zoo entry clusters
           val_size: 8
           test_size: 8
           ood_size: 8

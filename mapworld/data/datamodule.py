@@ -30,6 +30,11 @@ class DataSource(abc.ABC):
     def identity(self, split: str) -> str:
         """A hash identifying exactly which samples ``split`` holds (caches record it)."""
 
+    def scoring_dataset(self, split: str) -> Dataset:
+        """The samples of ``split`` in order, of which only ``scene``, ``targets`` and ``meta`` are read
+        (what scorers iterate over); a source may leave the sensors out."""
+        return self.dataset(split)
+
     def expert_trajectories(self, split: str, workers: int = 1) -> np.ndarray:
         """``targets.trajectory`` of every sample of ``split``, (N, 8, 3) in sample order."""
         dataset = self.dataset(split)
@@ -96,6 +101,11 @@ class WorldSource(DataSource):
 
     def identity(self, split: str) -> str:
         return split_identity(self.world, split, self.profile)
+
+    def scoring_dataset(self, split: str) -> Dataset:
+        """Generated without rendering (the ``scene`` does not depend on the sensors), even where a cache
+        serves the split: the cache holds no ``scene``."""
+        return WorldDataset(self.world, self.profile, split)
 
     def expert_trajectories(self, split: str, workers: int = 1) -> np.ndarray:
         """Simulated without rendering (:meth:`EmbeddedWorld.expert_trajectory`); ``workers`` processes."""

@@ -160,6 +160,21 @@ def _finish(out, rejected, reasons, scene, modes, mode_probs, closed, max_modes)
     return out
 
 
+def candidate_scores(candidates: torch.Tensor, scene: dict, closed: dict) -> dict[str, torch.Tensor]:
+    """PDMS (v1) and its sub-scores (B, M) of M candidate plans (B, M, 8, 3) per scene, with the
+    scenes' PDM-Closed result ``closed`` as EP normaliser: one simulation per candidate. Keys:
+    ``v1_nc``, ``v1_dac``, ``v1_ep``, ``v1_ttc``, ``v1_c``, ``pdms``; a rejected candidate (bad
+    shape or non-finite value) scores 0 on every key."""
+    b, m = candidates.shape[:2]
+    flat, reasons = check_plans(candidates.double().cpu().reshape(b * m, *candidates.shape[2:]), b * m, "candidate")
+    initial = scene["ego_state"].double().repeat_interleave(m, 0)
+    s = sub_scores(simulate(flat, initial), scene)
+    c1 = {key: closed["v1"][key].repeat_interleave(m, 0) for key in ("progress", "nc", "dac")}
+    out = v1_aggregate(s, _masked_best(s, c1, v1_multiplier))
+    rejected = torch.tensor([bool(r) for r in reasons])
+    return {k: torch.where(rejected, torch.zeros_like(v), v).reshape(b, m) for k, v in out.items()}
+
+
 def mode_weighted_pdms(modes: torch.Tensor, probs: torch.Tensor | None, scene: dict, closed: dict,
                        max_modes: int = MAX_SCORED_MODES) -> torch.Tensor:
     """``sum_m p_m PDMS(mode_m)`` (B,) over the ``max_modes`` most probable modes, p renormalised.
@@ -175,13 +190,7 @@ def mode_weighted_pdms(modes: torch.Tensor, probs: torch.Tensor | None, scene: d
     top_p, top_i = probs.topk(k, dim=1)
     top_p = top_p / top_p.sum(1, keepdim=True).clamp(min=1e-12)
     picked = torch.gather(modes.double().cpu(), 1, top_i[..., None, None].expand(-1, -1, *modes.shape[2:]))
-    flat, reasons = check_plans(picked.reshape(b * k, *modes.shape[2:]), b * k, "mode")
-    initial = scene["ego_state"].double().repeat_interleave(k, 0)
-    s = sub_scores(simulate(flat, initial), scene)
-    c1 = {key: closed["v1"][key].repeat_interleave(k, 0) for key in ("progress", "nc", "dac")}
-    score = v1_aggregate(s, _masked_best(s, c1, v1_multiplier))["pdms"]
-    score = torch.where(torch.tensor([bool(r) for r in reasons]), torch.zeros_like(score), score)
-    return (score.reshape(b, k) * top_p).sum(1)
+    return (candidate_scores(picked, scene, closed)["pdms"] * top_p).sum(1)
 
 
 # -- torchmetrics wrapper and export ------------------------------------------------------------

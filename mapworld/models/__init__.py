@@ -1,6 +1,6 @@
 """The zoo: one shared PlannerModule, a registry, one file per planner family."""
 
-from . import diffusiondrive, ego_mlp, law, map_world, reference, transfuser  # noqa: F401  (importing a model file registers it)
+from . import diffusiondrive, ego_mlp, law, map_world, reference, transfuser, wote  # noqa: F401  (importing a model file registers it)
 from .planner import PlannerModule, PlannerOutput
 from .registry import create_model, list_models, register_model
 

@@ -146,3 +146,140 @@ class AnchorSet(torch.nn.Module):
             raise RuntimeError(self._problem or f"anchors: none loaded (no anchor file and no checkpoint); build "
                                f"them with `{build_command(self.k, self.dims)}`")
         return self.anchors
+
+
+# -- simulation sub-scores of every anchor on every training sample (WoTE's score file) -------------
+
+SIM_REWARD_KEYS = ("v1_nc", "v1_dac", "v1_ep", "v1_ttc", "v1_c")  # WoTE's order: NC, DAC, EP, TTC, comfort
+
+
+def anchors_digest(anchors: torch.Tensor | np.ndarray) -> str:
+    """The first 16 hex digits of the sha256 of the anchors as float32: which anchors were scored."""
+    import hashlib
+
+    array = anchors.detach().cpu().numpy() if isinstance(anchors, torch.Tensor) else np.asarray(anchors)
+    return hashlib.sha256(np.ascontiguousarray(array, dtype=np.float32).tobytes()).hexdigest()[:16]
+
+
+def score_path(identity: str, k: int, digest: str, root: str | Path | None = None) -> Path:
+    """ROOT/anchor_scores/<identity>_k<k>_<anchors digest>.npz."""
+    return Path(root or cache_root()) / "anchor_scores" / f"{identity}_k{k}_{digest}.npz"
+
+
+def score_command(k: int | str) -> str:
+    return f"mapworld anchor-scores --k {k} --data <the run's config>"
+
+
+class _ScoredChunks(torch.utils.data.Dataset):
+    """Item i: (tokens, sub-scores (n, K, 5)) of samples [i * chunk, (i + 1) * chunk) of a dataset,
+    every anchor scored by :func:`~mapworld.metrics.scorer.candidate_scores` against the sample's
+    ``scene`` with its PDM-Closed EP normaliser."""
+
+    def __init__(self, dataset, anchors: torch.Tensor, chunk: int):
+        self.dataset, self.anchors, self.chunk = dataset, anchors.double(), chunk
+
+    def __len__(self) -> int:
+        return -(-len(self.dataset) // self.chunk)
+
+    def __getitem__(self, i: int) -> tuple[list[str], np.ndarray]:
+        from ..data.contract import collate
+        from ..metrics.pdm_closed import pdm_closed
+        from ..metrics.scorer import candidate_scores
+
+        samples = [self.dataset[j] for j in range(i * self.chunk, min(len(self.dataset), (i + 1) * self.chunk))]
+        batch = collate(samples)
+        scene = batch["scene"]
+        closed = pdm_closed(scene, scene["ego_state"].double())
+        scores = candidate_scores(self.anchors[None].expand(len(samples), -1, -1, -1), scene, closed)
+        return list(batch["meta"]["token"]), torch.stack([scores[key] for key in SIM_REWARD_KEYS], -1).float().numpy()
+
+
+def _one_thread(_: int) -> None:
+    torch.set_num_threads(1)
+
+
+def score_anchors(dataset, anchors: torch.Tensor, workers: int = 1, chunk: int = 16,
+                  progress=None) -> tuple[list[str], np.ndarray]:
+    """Tokens and sub-scores (N, K, 5) of every anchor on every sample of ``dataset`` (in order), in
+    ``workers`` processes; ``progress(done, total)`` is called after each chunk."""
+    chunks = _ScoredChunks(dataset, anchors, chunk)
+    loader = torch.utils.data.DataLoader(chunks, batch_size=None, num_workers=workers,
+                                         worker_init_fn=_one_thread if workers else None)
+    tokens, scores = [], []
+    for i, (t, s) in enumerate(loader):
+        tokens += t
+        scores.append(s)
+        if progress:
+            progress(i + 1, len(chunks))
+    if len(set(tokens)) != len(tokens):
+        raise ValueError("anchor scores: the split has repeated sample tokens; a token cannot name one sample")
+    return tokens, np.concatenate(scores) if scores else np.zeros((0, len(anchors), len(SIM_REWARD_KEYS)), np.float32)
+
+
+def write_scores(path: str | Path, tokens: list[str], scores: np.ndarray, identity: str, split: str,
+                 digest: str, seconds: float) -> Path:
+    """Write atomically, with a record of the split, the anchors and the time the scoring took."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    record = {"identity": identity, "split": split, "k": int(scores.shape[1]), "anchors": digest,
+              "keys": list(SIM_REWARD_KEYS), "samples": len(tokens), "seconds": round(seconds, 1)}
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as f:
+        np.savez(f, tokens=np.array(tokens, dtype=str), scores=scores.astype(np.float32),
+                 record=np.array(json.dumps(record)))
+    os.replace(tmp, path)
+    return path
+
+
+def load_scores(path: str | Path, identity: str, k: int, digest: str) -> tuple[list[str], torch.Tensor]:
+    """(tokens, scores (N, k, 5)) of a score file, refused when missing or made for another split,
+    anchor count or anchor set."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"sim_rewards: {path} not found; precompute it with `{score_command(k)}`")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            record, tokens, scores = json.loads(str(f["record"])), f["tokens"].tolist(), f["scores"]
+    except (OSError, ValueError, KeyError) as err:
+        raise ValueError(f"sim_rewards: {path} is not an anchor score file ({err}); rebuild it with "
+                         f"`{score_command(k)}`") from None
+    for key, want in (("identity", identity), ("k", k), ("anchors", digest), ("keys", list(SIM_REWARD_KEYS))):
+        if record.get(key) != want:
+            raise ValueError(f"sim_rewards: {path} was built with {key}={record.get(key)!r} but the model needs "
+                             f"{key}={want!r} (stale or foreign file); rebuild it with `{score_command(k)}`")
+    if scores.shape != (len(tokens), k, len(SIM_REWARD_KEYS)):
+        raise ValueError(f"sim_rewards: {path} holds scores of shape {scores.shape} for {len(tokens)} tokens; "
+                         f"rebuild it with `{score_command(k)}`")
+    return tokens, torch.from_numpy(scores.copy())
+
+
+class SimRewardTable:
+    """The precomputed sub-scores of a planner's anchors on its training split, looked up by sample
+    token (training only, so not part of the checkpoint)."""
+
+    def __init__(self, path: str | None = None):
+        self.path = path
+        self.file: Path | None = None
+        self.index: dict[str, int] = {}
+        self.scores: torch.Tensor | None = None
+
+    def resolve(self, datamodule, anchors: torch.Tensor) -> None:
+        source = getattr(datamodule, "source", None)
+        if source is None:
+            raise ValueError("sim_rewards: the score file is checked against the data module's training split, "
+                             "but this run has no data module with a source")
+        identity, digest = source.identity(datamodule.splits["train"]), anchors_digest(anchors)
+        self.file = Path(self.path) if self.path else score_path(identity, len(anchors), digest)
+        tokens, self.scores = load_scores(self.file, identity, len(anchors), digest)
+        self.index = {t: i for i, t in enumerate(tokens)}
+
+    def lookup(self, tokens: list[str]) -> torch.Tensor:
+        """(B, K, 5) sub-scores of the samples named by ``tokens``."""
+        if self.scores is None:
+            raise RuntimeError(f"sim_rewards: no score file loaded (the model's setup loads it in fit); "
+                               f"precompute it with `{score_command('<num_anchors>')}`")
+        missing = [t for t in tokens if t not in self.index]
+        if missing:
+            raise KeyError(f"sim_rewards: sample {missing[0]!r} is not in {self.file}; it was scored for another "
+                           f"split, rebuild it with `{score_command(self.scores.shape[1])}`")
+        return self.scores[[self.index[t] for t in tokens]]

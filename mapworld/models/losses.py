@@ -94,3 +94,17 @@ def path_integral_loss(future_logits: torch.Tensor, path_weights: torch.Tensor, 
     ce = F.cross_entropy(future_logits.reshape(-1, c, h, w), expanded, reduction="none")
     per_path = ce.reshape(b, m, -1).mean(-1)
     return (path_weights.to(per_path.dtype) * per_path).sum(-1).mean()
+
+
+def softmax_focal_loss(logits: torch.Tensor, target: torch.Tensor, alpha: float = 0.5, gamma: float = 2.0) -> torch.Tensor:
+    """The multi-class focal loss on cross-entropy (WoTE's BEV ``FocalLoss``): mean over pixels of
+    alpha (1 - p_t)^gamma CE, p_t = exp(-CE) clamped to >= 1e-6; logits (B, C, H, W), target (B, H, W)."""
+    ce = F.cross_entropy(logits, target, reduction="none")
+    pt = torch.exp(-ce).clamp(min=1e-6)
+    return (alpha * (1 - pt) ** gamma * ce).mean()
+
+
+def soft_cross_entropy(probs: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """-sum_k target_k log p_k, summed over the K candidates and averaged over the batch, with p
+    clamped to [1e-6, 1 - 1e-6] (WoTE's imitation-reward loss); probs, target (B, K)."""
+    return -(target * probs.clamp(1e-6, 1 - 1e-6).log()).sum(-1).mean()

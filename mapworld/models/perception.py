@@ -218,11 +218,14 @@ class TransfuserBackbone(nn.Module):
             image = self._run(self.image_encoder, image_stage, image)
             lidar = self._run(self.lidar_encoder, lidar_stage, lidar)
             image, lidar = self._fuse(image, lidar, i)
-        if not top_down:
-            return None, lidar
-        p5 = F.relu(self.c5_conv(lidar))
+        return (self.top_down(lidar) if top_down else None), lidar
+
+    def top_down(self, grid: torch.Tensor) -> torch.Tensor:
+        """The top-down path: a (B, ``num_features``, LH / 32, LW / 32) grid -> (B, ``bev_channels``,
+        LH / 4, LW / 4) map (1x1 conv, x2 upsample + 3x3 conv, upsample to 1/4 + 3x3 conv, ReLUs)."""
+        p5 = F.relu(self.c5_conv(grid))
         p4 = F.relu(self.up_conv5(self.upsample(p5)))
-        return F.relu(self.up_conv4(self.upsample2(p4))), lidar
+        return F.relu(self.up_conv4(self.upsample2(p4)))
 
 
 class StateTokens(nn.Module):

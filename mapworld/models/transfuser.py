@@ -92,16 +92,20 @@ class TransFuser(PlannerModule):
     def input_dims(self) -> Dims:
         return self._dims
 
-    def perceive(self, batch: dict) -> Perception:
-        """Backbone, F_state and the query decoder: the part every TransFuser-based planner shares."""
+    def sensor_inputs(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(camera, LiDAR or None for the latent model), zeroed where ``blank_sensors`` says."""
         f = batch["features"]
         camera, lidar = f["camera"].float(), None if self.latent else f["lidar"].float()
         if "camera" in self.blank_sensors:
             camera = torch.zeros_like(camera)
         if "lidar" in self.blank_sensors and lidar is not None:
             lidar = torch.zeros_like(lidar)
-        bev_map, fused = self.backbone(camera, lidar, top_down=self.needs_bev_map)
-        keyval = self.state_tokens(fused, f["ego_status"].float())
+        return camera, lidar
+
+    def perceive(self, batch: dict) -> Perception:
+        """Backbone, F_state and the query decoder: the part every TransFuser-based planner shares."""
+        bev_map, fused = self.backbone(*self.sensor_inputs(batch), top_down=self.needs_bev_map)
+        keyval = self.state_tokens(fused, batch["features"]["ego_status"].float())
         queries = self.decoder(self.query_embedding.weight[None].expand(len(keyval), -1, -1), keyval)
         return Perception(bev_map, keyval, queries[:, 0], queries[:, 1:])
 
