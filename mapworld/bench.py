@@ -201,6 +201,23 @@ def bench_train(configs: list[str], steps: int = 30, warmup: int = 5) -> dict:
             "train_samples_per_s": round(rate, 2), "peak_mem_mb": round(peak, 1)}
 
 
+def time_plans(models: dict[str, torch.nn.Module], batch: dict, runs: int = 30, warmup: int = 5) -> dict[str, float]:
+    """Median milliseconds per sample of each model's eval-mode ``plan`` on ``batch``: ``warmup`` calls
+    each, then ``runs`` rounds timing the models in turn (interleaved, so drift hits all alike)."""
+    b = len(batch["meta"]["token"])
+    times: dict[str, list[float]] = {name: [] for name in models}
+    with torch.inference_mode():
+        for model in models.values():
+            for _ in range(warmup):
+                model.plan(batch)
+        for _ in range(runs):
+            for name, model in models.items():
+                t0 = time.perf_counter()
+                model.plan(batch)
+                times[name].append(time.perf_counter() - t0)
+    return {name: round(1000 * statistics.median(t) / b, 3) for name, t in times.items()}
+
+
 def bench_latency(models: list[str], profile: str = "default", batch_sizes: tuple[int, ...] = (1, 8),
                   runs: int = 30, warmup: int = 5, threads: int = 2, backbone: str | None = None,
                   seed: int = 0) -> dict:
@@ -228,20 +245,7 @@ def bench_latency(models: list[str], profile: str = "default", batch_sizes: tupl
         if hasattr(model, "anchor_set"):  # the anchors of the default world's training split at this profile
             model.anchor_set.resolve(data, required=True)
     sample = to_torch(EmbeddedWorld(WorldConfig(), profile, sensors=True).sample("val", 0))
-    per_batch: dict[str, dict[str, float]] = {}
-    for b in batch_sizes:
-        batch = collate([sample] * b)
-        times: dict[str, list[float]] = {name: [] for name in models}
-        with torch.inference_mode():
-            for model in built.values():
-                for _ in range(warmup):
-                    model.plan(batch)
-            for _ in range(runs):
-                for name, model in built.items():
-                    t0 = time.perf_counter()
-                    model.plan(batch)
-                    times[name].append(time.perf_counter() - t0)
-        per_batch[str(b)] = {name: round(1000 * statistics.median(t) / b, 3) for name, t in times.items()}
+    per_batch = {str(b): time_plans(built, collate([sample] * b), runs, warmup) for b in batch_sizes}
     reference = models[-1]
 
     def ratios(ms: dict[str, float]) -> dict[str, float]:

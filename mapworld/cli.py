@@ -130,23 +130,35 @@ def data_from_configs(paths: list[str]):
     return instantiate(config).data
 
 
+def _loads(load, *args) -> bool:
+    """Whether ``load(*args)`` accepts the file (``--if-missing``: a valid file is kept)."""
+    try:
+        load(*args)
+    except (FileNotFoundError, ValueError):
+        return False
+    return True
+
+
 def _anchors(args: argparse.Namespace) -> None:
     import json
     import time
 
-    from .models.anchors import anchor_path, cluster_anchors, write_anchors
+    from .models.anchors import anchor_path, cluster_anchors, load_anchors, write_anchors
 
     if not args.data:
         raise ValueError("--data: give the config(s) of the run whose training split is clustered")
     source = data_from_configs(args.data).source
     split = args.split
+    identity = source.identity(split)
+    target = args.out or anchor_path(identity, args.k, args.dims, args.root)
+    if args.if_missing and _loads(load_anchors, target, identity, args.k, args.dims):
+        print(json.dumps({"anchors": str(target), "identity": identity, "kept": True}))
+        return
     t0 = time.perf_counter()
     trajectories = source.expert_trajectories(split, workers=args.workers)
     t1 = time.perf_counter()
     anchors = cluster_anchors(trajectories, args.k, args.dims, seed=args.seed)
-    identity = source.identity(split)
-    path = write_anchors(args.out or anchor_path(identity, args.k, args.dims, args.root), anchors, identity, split,
-                         args.dims, len(trajectories))
+    path = write_anchors(target, anchors, identity, split, args.dims, len(trajectories))
     print(json.dumps({"anchors": str(path), "identity": identity, "split": split, "k": args.k, "dims": args.dims,
                       "samples": len(trajectories), "trajectories_s": round(t1 - t0, 1),
                       "cluster_s": round(time.perf_counter() - t1, 1)}))
@@ -161,6 +173,7 @@ def _anchor_scores(args: argparse.Namespace) -> None:
         anchor_path,
         anchors_digest,
         load_anchors,
+        load_scores,
         score_anchors,
         score_path,
         write_scores,
@@ -171,6 +184,11 @@ def _anchor_scores(args: argparse.Namespace) -> None:
     source = data_from_configs(args.data).source
     identity = source.identity(args.split)
     anchors = load_anchors(args.anchors or anchor_path(identity, args.k, "xyh", args.root), identity, args.k, "xyh")
+    digest = anchors_digest(anchors)
+    target = args.out or score_path(identity, args.k, digest, args.root)
+    if args.if_missing and _loads(load_scores, target, identity, args.k, digest):
+        print(json.dumps({"anchor_scores": str(target), "identity": identity, "kept": True}))
+        return
     dataset = source.scoring_dataset(args.split)
     t0 = time.perf_counter()
     step = max(1, len(dataset) // args.chunk // 20)
@@ -181,14 +199,21 @@ def _anchor_scores(args: argparse.Namespace) -> None:
 
     tokens, scores = score_anchors(dataset, anchors, args.workers, args.chunk, progress)
     seconds = time.perf_counter() - t0
-    digest = anchors_digest(anchors)
-    path = write_scores(args.out or score_path(identity, args.k, digest, args.root), tokens, scores, identity,
-                        args.split, digest, seconds)
+    path = write_scores(target, tokens, scores, identity, args.split, digest, seconds)
     print(json.dumps({"anchor_scores": str(path), "identity": identity, "split": args.split, "k": args.k,
                       "samples": len(tokens), "seconds": round(seconds, 1),
                       "mean": dict(zip(("nc", "dac", "ep", "ttc", "comfort"),
                                        [round(float(v), 4) for v in scores.reshape(-1, scores.shape[-1]).mean(0)],
                                        strict=True))}))
+
+
+def _leaderboard(args: argparse.Namespace) -> None:
+    from .leaderboard import load_plan, run
+
+    records = run(load_plan(args.config, quick=args.quick, results=args.results))
+    failed = [r for r in records if r["status"] != "done"]
+    print(f"leaderboard: {len(records) - len(failed)} runs done, {len(failed)} failed; tables in "
+          f"{load_plan(args.config, quick=args.quick, results=args.results).results}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -274,6 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--out", default=None, help="write here instead of the cache directory")
     a.add_argument("--workers", type=int, default=2)
     a.add_argument("--seed", type=int, default=0, help="k-means random_state")
+    a.add_argument("--if-missing", action="store_true", help="keep a valid file that is already there")
     a.set_defaults(func=_anchors)
     r = sub.add_parser("anchor-scores", help="NC, DAC, EP, TTC and comfort of every xyh anchor on every sample of "
                        "a training split (WoTE's simulation-reward targets)")
@@ -285,7 +311,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="write here instead of the cache directory")
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--chunk", type=int, default=16, help="samples scored together")
+    r.add_argument("--if-missing", action="store_true", help="keep a valid file that is already there")
     r.set_defaults(func=_anchor_scores)
+    lb = sub.add_parser("leaderboard", help="train and test zoo entries over seeds; tables, plots (docs/leaderboard.md)")
+    lb.add_argument("--config", default="configs/leaderboard.yaml")
+    lb.add_argument("--quick", action="store_true", help="the config's quick section: one seed, short runs")
+    lb.add_argument("--results", default=None, help="results folder (default: the config's)")
+    lb.set_defaults(func=_leaderboard)
     return parser
 
 

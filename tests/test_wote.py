@@ -10,7 +10,8 @@ import torch
 from mapworld.cli import data_from_configs, main
 from mapworld.data.contract import collate, to_torch
 from mapworld.data.world import EmbeddedWorld, WorldConfig
-from mapworld.metrics.scorer import score_plans
+from mapworld.metrics.pdm_closed import pdm_closed
+from mapworld.metrics.scorer import candidate_scores, score_plans
 from mapworld.models import create_model
 from mapworld.models.anchors import (
     SIM_REWARD_KEYS,
@@ -26,19 +27,18 @@ from mapworld.models.wote import EGO_CLASS, paint_box, splat
 
 ROOT = pathlib.Path(__file__).parents[1]
 TINY = str(ROOT / "configs" / "data" / "world_tiny.yaml")
-K = 6
+K = 64  # zoo/wote.yaml's count, built for the tiny world by tests/conftest.py
+CHECKED = [0, 21, 42, 63]  # anchors checked against the full scorer path one by one
 
 
 @pytest.fixture(scope="module")
-def tiny_files(tmp_path_factory):
-    """xyh anchors and their score file for world_tiny's training split, built by the real commands."""
-    root = tmp_path_factory.mktemp("wote_cache")
-    main(["anchors", "--k", str(K), "--dims", "xyh", "--data", TINY, "--root", str(root), "--workers", "1"])
-    main(["anchor-scores", "--k", str(K), "--data", TINY, "--root", str(root), "--workers", "2", "--chunk", "8"])
+def tiny_files(data_cache):
+    """The xyh anchors and anchor scores of world_tiny's training split that the session's data cache
+    built with the real commands (tests/conftest.py)."""
     source = data_from_configs([TINY]).source
     identity = source.identity("train")
-    anchors = load_anchors(anchor_path(identity, K, "xyh", root), identity, K, "xyh")
-    return root, source, identity, anchors
+    anchors = load_anchors(anchor_path(identity, K, "xyh", data_cache), identity, K, "xyh")
+    return data_cache, source, identity, anchors
 
 
 def test_splat_is_bilinear_over_cell_centres_and_drops_points_off_the_grid():
@@ -72,7 +72,7 @@ def test_anchor_scores_are_the_scorers_sub_scores_of_every_anchor(tiny_files):
     samples = [dataset[i] for i in (0, 7, 31)]
     batch = collate(samples)
     assert [tokens[i] for i in (0, 7, 31)] == batch["meta"]["token"]
-    for k in range(K):  # each anchor as the plan of the full scorer path
+    for k in CHECKED:  # each anchor as the plan of the full scorer path
         r = score_plans(anchors[k][None].expand(3, -1, -1), batch["scene"], epdms=False)
         expected = torch.stack([r[key] for key in SIM_REWARD_KEYS], -1).float()
         assert torch.allclose(scores[[0, 7, 31], k], expected, atol=1e-6)
@@ -83,11 +83,11 @@ def test_score_files_are_refused_when_stale_and_unknown_tokens_named(tiny_files,
     root, source, identity, anchors = tiny_files
     path = score_path(identity, K, anchors_digest(anchors), root)
     tokens, scores = load_scores(path, identity, K, anchors_digest(anchors))
-    with pytest.raises(ValueError, match="anchors=.*anchor-scores --k 6"):
+    with pytest.raises(ValueError, match="anchors=.*anchor-scores --k 64"):
         load_scores(path, identity, K, anchors_digest(anchors + 1))
     with pytest.raises(ValueError, match="identity="):
         load_scores(path, "another-split", K, anchors_digest(anchors))
-    with pytest.raises(FileNotFoundError, match="mapworld anchor-scores --k 6"):
+    with pytest.raises(FileNotFoundError, match="mapworld anchor-scores --k 64"):
         load_scores(tmp_path / "none.npz", identity, K, anchors_digest(anchors))
     (tmp_path / "broken.npz").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="not an anchor score file"):
@@ -119,8 +119,9 @@ def test_reward_heads_are_supervised_with_the_scorers_sub_scores(tiny_files):
     torch.manual_seed(0)
     out = model.plan(batch)
     terms = model.loss(out, batch)
-    expected = torch.stack([score_plans(anchors[k][None].expand(3, -1, -1), batch["scene"], epdms=False)[key]
-                            for k in range(K) for key in SIM_REWARD_KEYS], -1).reshape(3, K, 5).float()
+    scene = batch["scene"]
+    fresh = candidate_scores(anchors[None].expand(3, -1, -1, -1), scene, pdm_closed(scene, scene["ego_state"].double()))
+    expected = torch.stack([fresh[key] for key in SIM_REWARD_KEYS], -1).float()  # the scorer run now on these scenes
     bce = torch.nn.functional.binary_cross_entropy(out["sim_rewards"].clamp(1e-6, 1 - 1e-6), expected)
     assert torch.allclose(terms["sim_reward"], 5 * bce, atol=1e-5)
     assert out["sim_rewards"].shape == (3, K, 5) and out["imitation"].shape == (3, K)
@@ -158,7 +159,7 @@ def test_inference_contract_and_selection_by_the_weighted_log_score(tiny_files):
 
 
 def test_fit_refuses_a_missing_score_file_naming_the_command(tiny_files, tmp_path):
-    with pytest.raises(FileNotFoundError, match="mapworld anchor-scores --k 6"):
+    with pytest.raises(FileNotFoundError, match="mapworld anchor-scores --k 64"):
         main(["fit", "--config", str(ROOT / "zoo" / "wote.yaml"), "--config", TINY,
               f"--model.init_args.num_anchors={K}", f"--model.init_args.anchors={anchor_path(tiny_files[2], K, 'xyh', tiny_files[0])}",
               f"--model.init_args.sim_rewards={tmp_path / 'none.npz'}", "--trainer.max_steps=1",

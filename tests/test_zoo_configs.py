@@ -13,7 +13,7 @@ from mapworld.cli import main
 ROOT = pathlib.Path(__file__).parents[1]
 ZOO = sorted((ROOT / "zoo").glob("*.yaml"))
 TINY = str(ROOT / "configs" / "data" / "world_tiny.yaml")
-OVERLAYS = sorted((ROOT / "configs").rglob("*.yaml"))
+OVERLAYS = sorted(p for p in (ROOT / "configs").rglob("*.yaml") if p.name != "leaderboard.yaml")  # that one lists runs
 # a CPU test machine runs GPU recipes on the CPU in full precision
 ON_THIS_MACHINE = ("--trainer.accelerator=cpu", "--trainer.devices=1", "--trainer.strategy=auto",
                    "--trainer.precision=32-true")

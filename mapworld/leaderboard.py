@@ -1,0 +1,519 @@
+"""``mapworld leaderboard``: zoo entries trained and scored side by side over seeds, in the paper's tables.
+
+A leaderboard config (``configs/leaderboard.yaml``) lists entries (a zoo config, the commands that
+prepare its files, optionally a checkpoint to test instead of training), seeds, overlays layered on
+every entry and the entry the others are compared with. For every entry x seed, in its own process
+as from a shell: the prepare commands (``mapworld anchors ... --if-missing``), ``mapworld fit`` on
+the entry's own schedule, ``mapworld test`` of the best checkpoint on the split, each logged to a
+file. A run that finished has a ``record.json`` and is not redone while its configs are unchanged
+(an interrupted leaderboard resumes); a run that fails is recorded as failed with its log and the
+others go on.
+
+:func:`collect` reads every run's per-scene CSV and writes ``leaderboard.md`` / ``.csv`` / ``.json``
+and two PNG plots into the results folder: means +- standard deviation over seeds, a 95 % interval
+of the seed-averaged PDMS by a bootstrap over scenes, and for the reference entry against each
+other a paired bootstrap of the per-scene PDMS difference (the same scenes for both).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+RECORD = "record.json"
+BOOTSTRAP = 10_000
+V1 = ("v1_nc", "v1_dac", "v1_ep", "v1_ttc", "v1_c", "pdms")
+V2 = ("v2_nc", "v2_dac", "v2_ddc", "v2_tlc", "v2_ep", "v2_ttc", "v2_lk", "v2_hc", "v2_ec", "epdms")
+OPEN_LOOP = tuple(f"ol_{m}_at_{t}s" for m in ("l2", "col") for t in (1, 2, 3))
+MULTIMODAL = ("mm_coverage", "mm_min_ade_true", "mm_diversity", "mm_collapse", "mm_nll", "mm_weighted_pdms")
+LOWER_IS_BETTER = {*(k for k in OPEN_LOOP), "mm_min_ade_true", "mm_collapse", "mm_nll", "latency_ms"}
+
+
+class LeaderboardError(ValueError):
+    """A leaderboard config or results folder that cannot be used, with the reason."""
+
+
+@dataclass(frozen=True)
+class Entry:
+    name: str
+    config: str
+    prepare: tuple[tuple[str, ...], ...] = ()
+    ckpt: str | None = None
+
+
+@dataclass(frozen=True)
+class Plan:
+    source: str
+    results: Path
+    split: str
+    seeds: tuple[int, ...]
+    reference: str | None
+    overlays: tuple[str, ...]
+    entries: tuple[Entry, ...]
+    quick: bool
+
+    def layers(self, entry: Entry) -> list[str]:
+        return [entry.config, *self.overlays]
+
+
+def load_plan(path: str, quick: bool = False, results: str | None = None) -> Plan:
+    """The leaderboard config at ``path``; ``quick`` applies its ``quick`` section (seeds, overlays)."""
+    from omegaconf import OmegaConf
+
+    raw = OmegaConf.to_container(OmegaConf.load(path))
+    known = {"results", "split", "seeds", "reference", "overlays", "entries", "quick"}
+    for key in raw:
+        if key not in known:
+            raise LeaderboardError(f"{path}: unknown key {key!r}; expected one of {sorted(known)}")
+    section = raw.get("quick") or {}
+    if quick and not section:
+        raise LeaderboardError(f"{path}: --quick needs a 'quick' section (seeds, overlays)")
+    seeds = section.get("seeds", raw.get("seeds", [0])) if quick else raw.get("seeds", [0])
+    overlays = list(raw.get("overlays") or []) + (list(section.get("overlays") or []) if quick else [])
+    entries = []
+    for i, item in enumerate(raw.get("entries") or []):
+        where = f"{path}: entries[{i}]"
+        unknown = set(item) - {"name", "config", "prepare", "ckpt"}
+        if unknown:
+            raise LeaderboardError(f"{where}: unknown key {sorted(unknown)[0]!r}")
+        if "name" not in item or "config" not in item:
+            raise LeaderboardError(f"{where}: needs 'name' and 'config'")
+        if not Path(item["config"]).is_file():
+            raise LeaderboardError(f"{where} ({item['name']}): unknown zoo entry, {item['config']} does not exist")
+        if item.get("ckpt") and not Path(item["ckpt"]).is_file():
+            raise LeaderboardError(f"{where} ({item['name']}): checkpoint {item['ckpt']} does not exist")
+        entries.append(Entry(item["name"], item["config"], tuple(tuple(str(a) for a in c) for c in item.get("prepare") or ()),
+                             item.get("ckpt")))
+    names = [e.name for e in entries]
+    if not entries or len(set(names)) != len(names):
+        raise LeaderboardError(f"{path}: entries must be a non-empty list of distinct names (got {names})")
+    for overlay in overlays:
+        if not Path(overlay).is_file():
+            raise LeaderboardError(f"{path}: overlay {overlay} does not exist")
+    reference = raw.get("reference")
+    if reference is not None and reference not in names:
+        raise LeaderboardError(f"{path}: reference {reference!r} is not one of the entries {names}")
+    folder = Path(results or raw.get("results", "results/leaderboard"))
+    if quick and results is None:
+        folder = folder.with_name(folder.name + "_quick")
+    return Plan(str(path), folder, str(raw.get("split", "test")), tuple(int(s) for s in seeds), reference,
+                tuple(overlays), tuple(entries), quick)
+
+
+def files_hash(paths: list[str]) -> str:
+    """sha256 (16 hex digits) over the bytes of the config files, in order."""
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(Path(p).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _write_json(path: Path, value) -> None:
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(value, indent=1, sort_keys=True))
+    os.replace(tmp, path)
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def test_identity(plan: Plan, entry: Entry) -> str:
+    """The identity of the split this entry is tested on (``DataSource.identity``)."""
+    from .cli import data_from_configs
+
+    data = data_from_configs(plan.layers(entry))
+    return data.source.identity(plan.split)
+
+
+class RunFailed(RuntimeError):
+    def __init__(self, step: str, log: Path):
+        super().__init__(f"{step} failed; see {log}")
+        self.step, self.log = step, log
+
+
+def _mapworld(args: list[str], log: Path, step: str) -> str:
+    with open(log, "w") as f:
+        done = subprocess.run([sys.executable, "-m", "mapworld", *args], stdout=f, stderr=subprocess.STDOUT, text=True)
+    if done.returncode:
+        raise RunFailed(step, log)
+    return log.read_text()
+
+
+def check_checkpoint(entry: Entry) -> None:
+    """A given checkpoint must be of the entry's model with the entry's model arguments."""
+    import torch
+    import yaml
+
+    hparams = torch.load(entry.ckpt, map_location="cpu", weights_only=False).get("hyper_parameters", {})
+    model = yaml.safe_load(Path(entry.config).read_text()).get("model", {})
+    want = model.get("class_path")
+    got = hparams.get("_class_path")
+    if want and got and want != got:
+        raise LeaderboardError(f"entry {entry.name}: checkpoint {entry.ckpt} is a {got}, the entry is a {want}")
+    for key, value in (model.get("init_args") or {}).items():
+        if value is not None and key in hparams and hparams[key] != value:
+            raise LeaderboardError(f"entry {entry.name}: checkpoint {entry.ckpt} has {key}={hparams[key]!r}, the "
+                                   f"entry's config {entry.config} has {key}={value!r}")
+
+
+def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
+    """Prepare, fit and test one entry x seed unless a finished record with the same configs exists."""
+    directory = plan.results / "runs" / entry.name / f"seed_{seed}"
+    layers = plan.layers(entry)
+    digest = files_hash(layers + ([entry.ckpt] if entry.ckpt else []))
+    record_file = directory / RECORD
+    if record_file.is_file():
+        record = json.loads(record_file.read_text())
+        if record.get("status") == "done" and record.get("config_hash") == digest:
+            return {**record, "skipped": True}
+    if directory.exists():
+        shutil.rmtree(directory)  # a partial or stale run is redone from the start
+    directory.mkdir(parents=True)
+    config_args = [a for c in layers for a in ("--config", c)]
+    common = [f"--seed_everything={seed}", f"--trainer.logger.init_args.save_dir={directory}",
+              "--trainer.logger.init_args.version=0", "--trainer.enable_progress_bar=false"]
+    record = {"entry": entry.name, "seed": seed, "configs": layers, "config_hash": digest, "split": plan.split,
+              "commit": _commit(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    t0 = time.perf_counter()
+    try:
+        for i, command in enumerate(entry.prepare):
+            _mapworld([*command, *(a for c in layers for a in ("--data", c)), "--if-missing"],
+                      directory / f"prepare_{i}.log", f"prepare {' '.join(command)}")
+        ckpt = entry.ckpt
+        if ckpt:
+            check_checkpoint(entry)
+        else:
+            t_fit = time.perf_counter()
+            out = _mapworld(["fit", *config_args, *common, "--trainer.logger.init_args.name=fit"],
+                            directory / "fit.log", "fit")
+            record["fit_s"] = round(time.perf_counter() - t_fit, 1)
+            if "nothing to train" not in out:
+                saved = directory / "fit" / "version_0" / "checkpoints"
+                best = sorted(p for p in saved.glob("*.ckpt") if p.name != "last.ckpt")
+                if not best and not (saved / "last.ckpt").is_file():
+                    raise RunFailed("fit (no checkpoint)", directory / "fit.log")
+                ckpt = str(best[-1] if best else saved / "last.ckpt")  # last: the run never validated
+            else:
+                record.pop("fit_s")
+        args = ["test", *config_args, *common, "--trainer.logger.init_args.name=test",
+                "--trainer.limit_test_batches=null"]
+        _mapworld(args + ([f"--ckpt_path={ckpt}"] if ckpt else []), directory / "test.log", "test")
+        scores = directory / "test" / "version_0" / "test_scores"
+        record.update(status="done", ckpt=ckpt, per_scene=str(scores / "per_scene.csv"),
+                      summary=str(scores / "summary.json"))
+    except RunFailed as err:
+        record.update(status="failed", reason=str(err), log=str(err.log))
+    except LeaderboardError as err:
+        record.update(status="failed", reason=str(err), log=None)
+    record["wall_s"] = round(time.perf_counter() - t0, 1)
+    _write_json(record_file, record)
+    return record
+
+
+def run(plan: Plan, echo=print) -> list[dict]:
+    """Every entry x seed (resuming), then :func:`collect`. Refuses a results folder of another split."""
+    identities = {e.name: test_identity(plan, e) for e in plan.entries}
+    if len(set(identities.values())) != 1:
+        raise LeaderboardError(f"entries are tested on different scenes (split identities {identities}); "
+                               "give them the same data for the test split")
+    identity = next(iter(identities.values()))
+    plan.results.mkdir(parents=True, exist_ok=True)
+    marker = plan.results / "split.json"
+    if marker.is_file():
+        previous = json.loads(marker.read_text())
+        if previous.get("identity") != identity:
+            raise LeaderboardError(f"{plan.results} holds a leaderboard of split {previous.get('split')!r} with identity "
+                                   f"{previous.get('identity')}; this config tests on {plan.split!r} with identity "
+                                   f"{identity}: use another results folder")
+    _write_json(marker, {"split": plan.split, "identity": identity})
+    records = []
+    t0 = time.perf_counter()
+    for entry in plan.entries:
+        for seed in plan.seeds:
+            record = run_entry(plan, entry, seed)
+            state = "kept" if record.get("skipped") else record["status"]
+            echo(f"leaderboard: {entry.name} seed {seed}: {state} ({record.get('wall_s', 0):.0f} s)"
+                 + (f" - {record['reason']}" if record["status"] == "failed" else ""))
+            records.append(record)
+    collect(plan, records, identity, time.perf_counter() - t0)
+    return records
+
+
+# -- tables ---------------------------------------------------------------------------------------
+
+def _read_scenes(path: str) -> dict[str, dict]:
+    with open(path) as f:
+        return {r["token"]: r for r in csv.DictReader(f)}
+
+
+def _float(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def _nanmean(values: list[float]) -> float | None:
+    present = [v for v in values if v == v]
+    return float(np.mean(present)) if present else None
+
+
+def bootstrap_mean(values: np.ndarray, rng: np.random.Generator, n: int = BOOTSTRAP) -> tuple[float, float]:
+    """The 2.5 and 97.5 percentiles of the mean of ``values`` resampled with replacement ``n`` times."""
+    index = rng.integers(0, len(values), (n, len(values)))
+    means = values[index].mean(1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+def paired_bootstrap(a: np.ndarray, b: np.ndarray, rng: np.random.Generator, n: int = BOOTSTRAP) -> dict:
+    """Mean of a - b over paired scenes, its 95 % bootstrap interval and the two-sided bootstrap
+    p-value of no difference (twice the share of resampled means on the far side of 0)."""
+    d = a - b
+    index = rng.integers(0, len(d), (n, len(d)))
+    means = d[index].mean(1)
+    p = 2 * min((means <= 0).mean(), (means >= 0).mean())
+    return {"mean_difference": float(d.mean()), "ci95": [float(np.percentile(means, 2.5)),
+                                                         float(np.percentile(means, 97.5))],
+            "p_value": float(min(1.0, p)), "scenes": int(len(d))}
+
+
+def _describe(plan: Plan, entry: Entry, ckpt: str | None, runs: int = 10) -> dict:
+    """What a method uses (``tab:sota_qualitative``), its output size, parameters and latency: eval-mode
+    ``plan`` on one sample of the split, batch 1, 2 threads, median of ``runs`` calls after 3 warm-up
+    calls, with the weights (and anchors) of ``ckpt``."""
+    import torch
+
+    from .bench import time_plans
+    from .cli import lightning_cli
+    from .data.contract import collate
+
+    cli = lightning_cli([a for c in plan.layers(entry) for a in ("--config", c)], run=False)
+    model = cli.model
+    if ckpt:
+        model.load_state_dict(torch.load(ckpt, map_location="cpu", weights_only=False)["state_dict"])
+    model.eval()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        latency = time_plans({entry.name: model}, collate([cli.datamodule.dataset(plan.split)[0]]), runs, 3)[entry.name]
+    finally:
+        torch.set_num_threads(threads)
+    inputs = set(getattr(model, "inputs", ()))
+    targets = set(getattr(model, "targets", ()))
+    k = getattr(getattr(model, "anchor_set", None), "k", None)
+    modes = k or getattr(model.hparams, "num_modes", None) or 1
+    return {"camera": "features.camera" in inputs, "lidar": "features.lidar" in inputs,
+            "ego_status": "features.ego_status" in inputs, "history": "features.history" in inputs,
+            "privileged": not inputs & {"features.camera", "features.lidar"} and not model.trainable,
+            "perception_labels": bool(targets & {"targets.agent_states", "targets.bev_semantic"})
+            or float(getattr(model.hparams, "bev_semantic_weight", 0) or 0) > 0,
+            "world_model": hasattr(model, "world_model") and model.world_model is not None,
+            "anchors": k or 0, "trajectories": int(modes), "latency_ms": latency,
+            "params_m": round(sum(p.numel() for p in model.parameters()) / 1e6, 2)}
+
+
+def collect(plan: Plan, records: list[dict], identity: str, wall_s: float) -> dict:
+    """Aggregate the runs' per-scene scores into the results folder (module docstring)."""
+    rng = np.random.default_rng(0)
+    by_entry: dict[str, list[dict]] = {}
+    for r in records:
+        by_entry.setdefault(r["entry"], []).append(r)
+    rows, scene_means, failed = [], {}, []
+    for entry in plan.entries:
+        done = [r for r in by_entry.get(entry.name, []) if r["status"] == "done"]
+        failed += [r for r in by_entry.get(entry.name, []) if r["status"] != "done"]
+        if not done:
+            rows.append({"entry": entry.name, "seeds": 0, "status": "failed"})
+            continue
+        per_seed = [_read_scenes(r["per_scene"]) for r in done]
+        summaries = [json.loads(Path(r["summary"]).read_text()) for r in done]
+        tokens = sorted(set.intersection(*(set(s) for s in per_seed)))
+        row = {"entry": entry.name, "seeds": len(done), "status": "done", "scenes": len(tokens),
+               "fit_s": round(float(np.mean([r["fit_s"] for r in done if "fit_s" in r])), 1)
+               if any("fit_s" in r for r in done) else None}
+        for key in V1 + V2 + ("mm_weighted_pdms",):
+            seed_means = [_nanmean([_float(s[t].get(key)) for t in tokens]) for s in per_seed]
+            if any(m is None for m in seed_means):  # not defined for this planner (e.g. no modes, no earlier frame)
+                row[key] = None
+                continue
+            row[key] = float(np.mean(seed_means))
+            row[key + "_std"] = float(np.std(seed_means, ddof=1)) if len(seed_means) > 1 else 0.0
+        for key in OPEN_LOOP + MULTIMODAL[:-1]:
+            row[key] = _nanmean([_float(s.get(key)) for s in summaries])
+        pdms = np.array([[_float(s[t]["pdms"]) for t in tokens] for s in per_seed]).mean(0)
+        row["pdms_ci95"] = list(bootstrap_mean(pdms, rng))
+        scene_means[entry.name] = (dict(zip(tokens, pdms, strict=True)),
+                                   {t: per_seed[0][t]["scenario_type"] for t in tokens})
+        rows.append(row)
+    for entry, row in zip(plan.entries, rows, strict=True):
+        if row["status"] == "done":
+            first = min((r for r in by_entry[entry.name] if r["status"] == "done"), key=lambda r: r["seed"])
+            row.update(_describe(plan, entry, first.get("ckpt")))
+    comparisons = {}
+    ref = plan.reference
+    if ref in scene_means:
+        for name, (scores, _) in scene_means.items():
+            if name == ref:
+                continue
+            common = sorted(set(scores) & set(scene_means[ref][0]))
+            a = np.array([scene_means[ref][0][t] for t in common])
+            b = np.array([scores[t] for t in common])
+            comparisons[name] = paired_bootstrap(a, b, rng)
+    scenario = {}
+    for name, (scores, types) in scene_means.items():
+        groups: dict[str, list[float]] = {}
+        for t, v in scores.items():
+            groups.setdefault(types[t], []).append(v)
+        scenario[name] = {g: float(np.mean(v)) for g, v in sorted(groups.items())}
+    result = {"command": " ".join(["mapworld", "leaderboard", "--config", plan.source] + (["--quick"] if plan.quick else [])),
+              "commit": _commit(), "split": plan.split, "split_identity": identity, "seeds": list(plan.seeds),
+              "overlays": list(plan.overlays), "quick": plan.quick,
+              "config_hashes": {e.name: files_hash(plan.layers(e)) for e in plan.entries},
+              "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
+              "wall_s": round(wall_s, 1), "runs_wall_s": round(sum(r.get("wall_s", 0) for r in records), 1),
+              "reference": ref, "rows": rows, "paired_vs_reference": comparisons, "per_scenario_pdms": scenario,
+              "failed": [{"entry": r["entry"], "seed": r["seed"], "reason": r.get("reason"), "log": r.get("log")}
+                         for r in failed]}
+    _write_json(plan.results / "leaderboard.json", result)
+    _write_csv(plan.results / "leaderboard.csv", rows)
+    (plan.results / "leaderboard.md").write_text(markdown(result))
+    _plots(plan.results, result)
+    return result
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    keys = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows([{k: json.dumps(v) if isinstance(v, list) else v for k, v in r.items()} for r in rows])
+    os.replace(tmp, path)
+
+
+def _table(rows: list[dict], columns: list[tuple[str, str]], std: bool = False) -> str:
+    done = [r for r in rows if r["status"] == "done"]
+    best = {}
+    for key, _ in columns:
+        values = [r[key] for r in done if isinstance(r.get(key), int | float) and not isinstance(r.get(key), bool)
+                  and r.get(key) == r.get(key)]
+        if values and key not in ("trajectories", "anchors", "params_m", "seeds", "scenes"):
+            best[key] = min(values) if key in LOWER_IS_BETTER else max(values)
+    lines = ["| method | " + " | ".join(h for _, h in columns) + " |", "|---" * (len(columns) + 1) + "|"]
+    for r in rows:
+        if r["status"] != "done":
+            lines.append(f"| {r['entry']} | failed (see leaderboard.json) |" + " |" * (len(columns) - 1))
+            continue
+        cells = []
+        for key, _ in columns:
+            v = r.get(key)
+            if isinstance(v, bool):
+                cell = "x" if v else ""
+            elif isinstance(v, float):
+                cell = f"{v:.3f}" + (f" +- {r[key + '_std']:.3f}" if std and key + "_std" in r and r["seeds"] > 1 else "")
+                cell = f"**{cell}**" if best.get(key) == v else cell
+            else:
+                cell = "-" if v is None else str(v)
+            cells.append(cell)
+        lines.append(f"| {r['entry']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def markdown(result: dict) -> str:
+    rows = result["rows"]
+    for r in rows:
+        if r["status"] == "done":
+            lo, hi = r["pdms_ci95"]
+            r["pdms_interval"] = f"[{lo:.3f}, {hi:.3f}]"
+    parts = [f"# Leaderboard ({'quick' if result['quick'] else 'full'})", "",
+             f"Command: `{result['command']}`; commit `{result['commit'][:12]}`; split `{result['split']}` "
+             f"(identity {result['split_identity']}); seeds {result['seeds']}; overlays {result['overlays'] or 'none'}; "
+             f"machine {result['machine']['platform']}, {result['machine']['cpus']} CPUs; wall time "
+             f"{result['wall_s']:.0f} s (runs done now; {result['runs_wall_s']:.0f} s over all runs recorded). "
+             "Means over seeds +- their standard deviation; the PDMS interval is a 95 % bootstrap over scenes "
+             "of the seed-averaged per-scene PDMS. Bold: best of the column.", "",
+             "## PDMS (NAVSIM v1, `tab:sota_navsim`)", "",
+             _table(rows, [("trajectories", "#traj"), ("anchors", "anchors"), ("v1_nc", "NC"), ("v1_dac", "DAC"),
+                           ("v1_ep", "EP"), ("v1_ttc", "TTC"), ("v1_c", "Comf."), ("pdms", "PDMS"),
+                           ("pdms_interval", "PDMS 95 %"), ("seeds", "seeds")], std=True), "",
+             "## EPDMS (NAVSIM v2, `tab:navsimv2`)", "",
+             _table(rows, [("v2_nc", "NC"), ("v2_dac", "DAC"), ("v2_ddc", "DDC"), ("v2_tlc", "TLC"), ("v2_ep", "EP"),
+                           ("v2_ttc", "TTC"), ("v2_lk", "LK"), ("v2_hc", "HC"), ("v2_ec", "EC"), ("epdms", "EPDMS")],
+                    std=True), "",
+             "## Open loop (`tab:nuscenes` shape): L2 (m) and collision rate at 1 / 2 / 3 s, values at the horizon "
+             "(not averaged up to it), ego box against the logged boxes", "",
+             _table(rows, [(k, k[3:].replace("_at_", " @ ")) for k in OPEN_LOOP]), "",
+             "## Multi-modal (against the world's true futures)", "",
+             _table(rows, [(k, k.replace("mm_", "")) for k in MULTIMODAL]), "",
+             "## Inputs (`tab:sota_qualitative`) and size", "",
+             _table(rows, [("camera", "camera"), ("lidar", "LiDAR"), ("ego_status", "ego status"),
+                           ("history", "history"), ("perception_labels", "perception labels"),
+                           ("world_model", "world model"), ("params_m", "params (M)"),
+                           ("latency_ms", "latency (ms, batch 1)"), ("fit_s", "fit (s, mean)")]), ""]
+    if result["paired_vs_reference"]:
+        parts += [f"## {result['reference']} against each entry: paired bootstrap of the per-scene PDMS difference", "",
+                  "| entry | mean difference | 95 % interval | p | scenes |", "|---|---|---|---|---|"]
+        for name, c in result["paired_vs_reference"].items():
+            lo, hi = c["ci95"]
+            parts.append(f"| {name} | {c['mean_difference']:+.3f} | [{lo:+.3f}, {hi:+.3f}] | {c['p_value']:.3f} | "
+                         f"{c['scenes']} |")
+        parts.append("")
+    scenario = result["per_scenario_pdms"]
+    if scenario:
+        types = sorted({t for v in scenario.values() for t in v})
+        parts += ["## PDMS per scenario type", "", "| entry | " + " | ".join(types) + " |",
+                  "|---" * (len(types) + 1) + "|"]
+        for name, v in scenario.items():
+            parts.append(f"| {name} | " + " | ".join(f"{v[t]:.3f}" if t in v else "-" for t in types) + " |")
+        parts.append("")
+    if result["failed"]:
+        parts += ["## Failed runs", ""] + [f"- {f['entry']} seed {f['seed']}: {f['reason']}" for f in result["failed"]]
+    return "\n".join(parts) + "\n"
+
+
+def _plots(folder: Path, result: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    done = [r for r in result["rows"] if r["status"] == "done"]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for r in done:
+        x = r.get("latency_ms") or r.get("params_m") or 0
+        ax.errorbar(x, r["pdms"], yerr=r.get("pdms_std", 0), fmt="o")
+        ax.annotate(r["entry"], (x, r["pdms"]), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.set_xlabel("latency (ms)" if any(r.get("latency_ms") for r in done) else "parameters (M)")
+    ax.set_ylabel("PDMS")
+    fig.tight_layout()
+    fig.savefig(folder / "pdms_vs_latency.png", dpi=120)
+    plt.close(fig)
+    scenario = result["per_scenario_pdms"]
+    types = sorted({t for v in scenario.values() for t in v})
+    fig, ax = plt.subplots(figsize=(max(6, len(types) * 1.2), 4))
+    width = 0.8 / max(1, len(scenario))
+    for i, (name, v) in enumerate(scenario.items()):
+        ax.bar(np.arange(len(types)) + i * width, [v.get(t, 0) for t in types], width, label=name)
+    ax.set_xticks(np.arange(len(types)) + 0.4 - width / 2, types, rotation=30, ha="right", fontsize=7)
+    ax.set_ylabel("PDMS")
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(folder / "per_scenario.png", dpi=120)
+    plt.close(fig)

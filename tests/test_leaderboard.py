@@ -1,0 +1,107 @@
+"""`mapworld leaderboard` on the tiny world: two entries and a broken one, one seed, a few steps; every
+output file with the right rows and columns, resuming keeps finished runs, a failed run is reported."""
+
+import csv
+import json
+import pathlib
+
+import numpy as np
+import pytest
+import yaml
+
+from mapworld.leaderboard import LeaderboardError, load_plan, paired_bootstrap, run
+
+ROOT = pathlib.Path(__file__).parents[1]
+
+
+@pytest.fixture()
+def plan_file(tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)  # entries name their configs relative to the repository, as the shipped config does
+    short = tmp_path / "short.yaml"
+    short.write_text(yaml.safe_dump({"trainer": {"limit_train_batches": 2, "limit_val_batches": 1, "max_epochs": 1},
+                                     "data": {"init_args": {"batch_size": 4}}}))
+    broken = yaml.safe_load((ROOT / "zoo" / "ego_mlp.yaml").read_text())
+    broken["model"]["init_args"]["lr"] = -1.0  # the optimiser refuses it: fit fails
+    (tmp_path / "broken.yaml").write_text(yaml.safe_dump(broken))
+    config = {"results": str(tmp_path / "results"), "split": "test", "seeds": [0], "reference": "ego_mlp",
+              "overlays": ["configs/data/world_tiny.yaml", str(short)],
+              "entries": [{"name": "constant_velocity", "config": "zoo/constant_velocity.yaml"},
+                          {"name": "ego_mlp", "config": "zoo/ego_mlp.yaml"},
+                          {"name": "broken", "config": str(tmp_path / "broken.yaml")}]}
+    path = tmp_path / "leaderboard.yaml"
+    path.write_text(yaml.safe_dump(config))
+    return path
+
+
+def test_leaderboard_writes_every_table_resumes_and_reports_failures(plan_file, tmp_path):
+    plan = load_plan(str(plan_file))
+    records = run(plan, echo=lambda *_: None)
+    status = {r["entry"]: r["status"] for r in records}
+    assert status == {"constant_velocity": "done", "ego_mlp": "done", "broken": "failed"}
+    failed = next(r for r in records if r["entry"] == "broken")
+    assert failed["reason"].startswith("fit failed") and pathlib.Path(failed["log"]).is_file()
+    assert "lr" in pathlib.Path(failed["log"]).read_text().lower()
+    out = plan.results
+    for name in ("leaderboard.md", "leaderboard.csv", "leaderboard.json", "pdms_vs_latency.png", "per_scenario.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    result = json.loads((out / "leaderboard.json").read_text())
+    rows = {r["entry"]: r for r in result["rows"]}
+    assert list(rows) == ["constant_velocity", "ego_mlp", "broken"] and rows["broken"]["status"] == "failed"
+    for name in ("constant_velocity", "ego_mlp"):
+        row = rows[name]
+        assert row["scenes"] == 8 and row["seeds"] == 1  # the whole tiny test split
+        per_scene = list(csv.DictReader(open(next(r for r in records if r["entry"] == name)["per_scene"])))
+        assert row["pdms"] == pytest.approx(np.mean([float(r["pdms"]) for r in per_scene]))
+        assert row["latency_ms"] > 0 and row["trajectories"] == 1
+        lo, hi = row["pdms_ci95"]
+        assert lo <= row["pdms"] <= hi
+    assert rows["constant_velocity"]["camera"] is False and rows["ego_mlp"]["fit_s"] > 0
+    assert set(result["paired_vs_reference"]) == {"constant_velocity"}
+    assert result["paired_vs_reference"]["constant_velocity"]["scenes"] == 8
+    assert result["failed"][0]["entry"] == "broken" and result["config_hashes"].keys() == rows.keys()
+    assert result["split_identity"] and result["machine"]["cpus"] and result["commit"]
+    md = (out / "leaderboard.md").read_text()
+    for header in ("| method | #traj | anchors | NC | DAC | EP | TTC | Comf. | PDMS |", "EPDMS", "l2 @ 1s",
+                   "coverage", "camera", "paired bootstrap", "PDMS per scenario type", "broken | failed"):
+        assert header in md, header
+    with open(out / "leaderboard.csv") as f:
+        assert [r["entry"] for r in csv.DictReader(f)] == ["constant_velocity", "ego_mlp", "broken"]
+    # resuming: finished runs are kept untouched, the failed one is tried again
+    kept = {r["entry"]: pathlib.Path(plan.results / "runs" / r["entry"] / "seed_0" / "record.json").stat().st_mtime_ns
+            for r in records if r["status"] == "done"}
+    again = run(plan, echo=lambda *_: None)
+    assert {r["entry"] for r in again if r.get("skipped")} == {"constant_velocity", "ego_mlp"}
+    for name, mtime in kept.items():
+        assert (plan.results / "runs" / name / "seed_0" / "record.json").stat().st_mtime_ns == mtime
+    # a results folder of another split is refused
+    other = yaml.safe_load(plan_file.read_text())
+    other["split"] = "val"
+    plan_file.write_text(yaml.safe_dump(other))
+    with pytest.raises(LeaderboardError, match="holds a leaderboard of split 'test'"):
+        run(load_plan(str(plan_file)), echo=lambda *_: None)
+
+
+def test_bad_leaderboard_configs_are_refused_with_the_reason(plan_file):
+    config = yaml.safe_load(plan_file.read_text())
+    for change, message in (
+        (lambda c: c["entries"].append({"name": "nope", "config": "zoo/no_such_model.yaml"}), "unknown zoo entry"),
+        (lambda c: c.update(reference="nobody"), "reference 'nobody'"),
+        (lambda c: c.update(colour="red"), "unknown key 'colour'"),
+        (lambda c: c["entries"].append(dict(c["entries"][0])), "distinct names"),
+    ):
+        bad = yaml.safe_load(yaml.safe_dump(config))
+        change(bad)
+        plan_file.write_text(yaml.safe_dump(bad))
+        with pytest.raises(LeaderboardError, match=message):
+            load_plan(str(plan_file))
+
+
+def test_paired_bootstrap_finds_a_real_gap_and_not_a_null_one():
+    rng = np.random.default_rng(1)
+    base = rng.random(400)
+    better = paired_bootstrap(base + 0.05, base, np.random.default_rng(0))
+    assert better["mean_difference"] == pytest.approx(0.05) and better["p_value"] < 0.01
+    assert better["ci95"][0] > 0
+    e = rng.normal(0, 0.1, 200)
+    null = paired_bootstrap(base + np.concatenate([e, -e]), base, np.random.default_rng(0))  # mean difference 0
+    assert null["ci95"][0] < 0 < null["ci95"][1] and null["p_value"] > 0.5
