@@ -47,9 +47,10 @@ class LeaderboardError(ValueError):
 @dataclass(frozen=True)
 class Entry:
     name: str
-    config: str
+    configs: tuple[str, ...]  # the zoo config, then the entry's own overlays (an ablation's)
     prepare: tuple[tuple[str, ...], ...] = ()
     ckpt: str | None = None
+    tables: tuple[str, ...] = ()  # the ablation tables this entry is a row of (none: the main tables)
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,7 @@ class Plan:
     quick: bool
 
     def layers(self, entry: Entry) -> list[str]:
-        return [entry.config, *self.overlays]
+        return [*entry.configs, *self.overlays]
 
 
 def load_plan(path: str, quick: bool = False, results: str | None = None) -> Plan:
@@ -84,17 +85,20 @@ def load_plan(path: str, quick: bool = False, results: str | None = None) -> Pla
     entries = []
     for i, item in enumerate(raw.get("entries") or []):
         where = f"{path}: entries[{i}]"
-        unknown = set(item) - {"name", "config", "prepare", "ckpt"}
+        unknown = set(item) - {"name", "config", "prepare", "ckpt", "table"}
         if unknown:
             raise LeaderboardError(f"{where}: unknown key {sorted(unknown)[0]!r}")
         if "name" not in item or "config" not in item:
             raise LeaderboardError(f"{where}: needs 'name' and 'config'")
-        if not Path(item["config"]).is_file():
-            raise LeaderboardError(f"{where} ({item['name']}): unknown zoo entry, {item['config']} does not exist")
+        configs = tuple(item["config"] if isinstance(item["config"], list) else [item["config"]])
+        for config in configs:
+            if not Path(config).is_file():
+                raise LeaderboardError(f"{where} ({item['name']}): unknown zoo entry, {config} does not exist")
         if item.get("ckpt") and not Path(item["ckpt"]).is_file():
             raise LeaderboardError(f"{where} ({item['name']}): checkpoint {item['ckpt']} does not exist")
-        entries.append(Entry(item["name"], item["config"], tuple(tuple(str(a) for a in c) for c in item.get("prepare") or ()),
-                             item.get("ckpt")))
+        tables = item.get("table") or ()
+        entries.append(Entry(item["name"], configs, tuple(tuple(str(a) for a in c) for c in item.get("prepare") or ()),
+                             item.get("ckpt"), tuple([tables] if isinstance(tables, str) else tables)))
     names = [e.name for e in entries]
     if not entries or len(set(names)) != len(names):
         raise LeaderboardError(f"{path}: entries must be a non-empty list of distinct names (got {names})")
@@ -160,15 +164,18 @@ def check_checkpoint(entry: Entry) -> None:
     import yaml
 
     hparams = torch.load(entry.ckpt, map_location="cpu", weights_only=False).get("hyper_parameters", {})
-    model = yaml.safe_load(Path(entry.config).read_text()).get("model", {})
-    want = model.get("class_path")
+    want, arguments = None, {}
+    for config in entry.configs:
+        model = yaml.safe_load(Path(config).read_text()).get("model") or {}
+        want = model.get("class_path", want)
+        arguments.update(model.get("init_args") or {})
     got = hparams.get("_class_path")
     if want and got and want != got:
         raise LeaderboardError(f"entry {entry.name}: checkpoint {entry.ckpt} is a {got}, the entry is a {want}")
-    for key, value in (model.get("init_args") or {}).items():
+    for key, value in arguments.items():
         if value is not None and key in hparams and hparams[key] != value:
             raise LeaderboardError(f"entry {entry.name}: checkpoint {entry.ckpt} has {key}={hparams[key]!r}, the "
-                                   f"entry's config {entry.config} has {key}={value!r}")
+                                   f"entry's configs {list(entry.configs)} have {key}={value!r}")
 
 
 def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
@@ -338,12 +345,12 @@ def collect(plan: Plan, records: list[dict], identity: str, wall_s: float) -> di
         done = [r for r in by_entry.get(entry.name, []) if r["status"] == "done"]
         failed += [r for r in by_entry.get(entry.name, []) if r["status"] != "done"]
         if not done:
-            rows.append({"entry": entry.name, "seeds": 0, "status": "failed"})
+            rows.append({"entry": entry.name, "tables": list(entry.tables), "seeds": 0, "status": "failed"})
             continue
         per_seed = [_read_scenes(r["per_scene"]) for r in done]
         summaries = [json.loads(Path(r["summary"]).read_text()) for r in done]
         tokens = sorted(set.intersection(*(set(s) for s in per_seed)))
-        row = {"entry": entry.name, "seeds": len(done), "status": "done", "scenes": len(tokens),
+        row = {"entry": entry.name, "tables": list(entry.tables), "seeds": len(done), "status": "done", "scenes": len(tokens),
                "fit_s": round(float(np.mean([r["fit_s"] for r in done if "fit_s" in r])), 1)
                if any("fit_s" in r for r in done) else None}
         for key in V1 + V2 + ("mm_weighted_pdms",):
@@ -437,8 +444,9 @@ def _table(rows: list[dict], columns: list[tuple[str, str]], std: bool = False) 
 
 
 def markdown(result: dict) -> str:
-    rows = result["rows"]
-    for r in rows:
+    everything = result["rows"]
+    rows = [r for r in everything if not r.get("tables")]
+    for r in everything:
         if r["status"] == "done":
             lo, hi = r["pdms_ci95"]
             r["pdms_interval"] = f"[{lo:.3f}, {hi:.3f}]"
@@ -467,6 +475,12 @@ def markdown(result: dict) -> str:
                            ("history", "history"), ("perception_labels", "perception labels"),
                            ("world_model", "world model"), ("params_m", "params (M)"),
                            ("latency_ms", "latency (ms, batch 1)"), ("fit_s", "fit (s, mean)")]), ""]
+    for table in dict.fromkeys(t for r in everything for t in r.get("tables", ())):
+        parts += [f"## Ablation `{table}`", "",
+                  _table([r for r in everything if table in r.get("tables", ())],
+                         [("pdms", "PDMS"), ("pdms_interval", "PDMS 95 %"), ("epdms", "EPDMS"), ("trajectories", "K"),
+                          ("mm_coverage", "coverage"), ("mm_min_ade_true", "min ADE (true)"),
+                          ("mm_diversity", "diversity"), ("mm_nll", "NLL"), ("seeds", "seeds")], std=True), ""]
     if result["paired_vs_reference"]:
         parts += [f"## {result['reference']} against each entry: paired bootstrap of the per-scene PDMS difference", "",
                   "| entry | mean difference | 95 % interval | p | scenes |", "|---|---|---|---|---|"]

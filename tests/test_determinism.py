@@ -65,3 +65,5 @@ def test_splits_are_disjoint_and_identified():
     assert split_identity(c, "val", "tiny") != split_identity(WorldConfig(seed=1), "val", "tiny")
     assert split_identity(c, "val", "tiny") != split_identity(c, "val", "paper")
     assert split_identity(c, "val", "tiny") == split_identity(WorldConfig(), "val", "tiny")
+    # the other splits' sizes do not change which samples a split holds
+    assert split_identity(c, "test", "tiny") == split_identity(WorldConfig(train_size=5760), "test", "tiny")

@@ -105,3 +105,37 @@ def test_paired_bootstrap_finds_a_real_gap_and_not_a_null_one():
     e = rng.normal(0, 0.1, 200)
     null = paired_bootstrap(base + np.concatenate([e, -e]), base, np.random.default_rng(0))  # mean difference 0
     assert null["ci95"][0] < 0 < null["ci95"][1] and null["p_value"] > 0.5
+
+
+def test_shipped_leaderboards_list_every_zoo_entry_and_paper_ablation(monkeypatch):
+    monkeypatch.chdir(ROOT)
+    main = load_plan("configs/leaderboard.yaml")
+    assert {e.configs[0] for e in main.entries} == {f"zoo/{p.name}" for p in (ROOT / "zoo").glob("*.yaml")}
+    assert main.seeds == (0, 1) and main.reference == "map_world" and not main.quick
+    quick = load_plan("configs/leaderboard.yaml", quick=True)
+    assert quick.seeds == (0,) and quick.overlays == ("configs/leaderboard_quick.yaml",)
+    assert str(quick.results).endswith("_quick")
+    ablations = load_plan("configs/leaderboard_ablations.yaml")
+    listed = {c for e in ablations.entries for c in e.configs[1:]}
+    papers = {f"configs/ablations/{p.name}" for p in (ROOT / "configs" / "ablations").glob("*.yaml")
+              if "`tab:" in p.read_text().splitlines()[0]}
+    assert papers <= listed
+    assert {t for e in ablations.entries for t in e.tables} == {"tab:masktoken", "tab:mode", "tab:decoder", "tab:ts",
+                                                                   "tab:noise"}
+
+
+def test_ablation_rows_go_to_their_tables_and_the_best_value_is_marked():
+    from mapworld.leaderboard import markdown
+
+    def row(name, pdms, tables=()):
+        return {"entry": name, "tables": list(tables), "status": "done", "seeds": 2, "pdms": pdms, "pdms_std": 0.01,
+                "pdms_ci95": [pdms - 0.1, pdms + 0.1], "trajectories": 1, "anchors": 0}
+
+    result = {"quick": False, "command": "mapworld leaderboard", "commit": "abc", "split": "test",
+              "split_identity": "x", "seeds": [0, 1], "overlays": [], "machine": {"platform": "p", "cpus": 2},
+              "wall_s": 1.0, "runs_wall_s": 2.0, "reference": None, "paired_vs_reference": {}, "per_scenario_pdms": {},
+              "failed": [], "rows": [row("base", 0.7, ["tab:noise"]), row("noise_3", 0.8, ["tab:noise"]), row("tf", 0.75)]}
+    md = markdown(result)
+    main, ablation = md.split("## Ablation `tab:noise`")
+    assert "| tf |" in main and "| base |" not in main.split("## Open loop")[0]
+    assert "**0.800 +- 0.010**" in ablation and "| base | 0.700 +- 0.010" in ablation

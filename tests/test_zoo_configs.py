@@ -13,7 +13,8 @@ from mapworld.cli import main
 ROOT = pathlib.Path(__file__).parents[1]
 ZOO = sorted((ROOT / "zoo").glob("*.yaml"))
 TINY = str(ROOT / "configs" / "data" / "world_tiny.yaml")
-OVERLAYS = sorted(p for p in (ROOT / "configs").rglob("*.yaml") if p.name != "leaderboard.yaml")  # that one lists runs
+OVERLAYS = sorted(p for p in (ROOT / "configs").rglob("*.yaml")
+                  if "entries:" not in p.read_text())  # leaderboard configs list runs, they are not Lightning configs
 # a CPU test machine runs GPU recipes on the CPU in full precision
 ON_THIS_MACHINE = ("--trainer.accelerator=cpu", "--trainer.devices=1", "--trainer.strategy=auto",
                    "--trainer.precision=32-true")

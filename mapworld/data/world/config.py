@@ -169,14 +169,17 @@ def check_split(split: str) -> None:
 
 
 def split_identity(config: WorldConfig, split: str, profile: str) -> str:
-    """A hash of (world version, world config, sensor profile, split, split size).
+    """A hash of (world version, world config without the other splits' sizes, sensor profile, split,
+    split size): what the split's samples depend on (sample i of a split is drawn from the seed, the
+    split and i alone), so a run that trains on fewer samples tests on the same test identity.
 
-    Caches and anchor files record it and refuse data whose identity differs.
+    Caches, anchor and score files and leaderboards record it and refuse data whose identity differs.
     """
     check_split(split)
+    own = {k: v for k, v in config.to_dict().items() if not (k.endswith("_size") and k != f"{split}_size")}
     payload = json.dumps(
-        {"world_version": WORLD_VERSION, "config": config.to_dict(), "profile": profile,
-         "split": split, "size": config.size(split)},
+        {"world_version": WORLD_VERSION, "config": own, "profile": profile, "split": split,
+         "size": config.size(split)},
         sort_keys=True,
     )
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
