@@ -2,8 +2,10 @@
 # 320 training samples, one validation on 2 batches, 200 test scenes. A fast look, not a result.
 # zoo: zoo/ego_mlp.yaml
 data:
+  class_path: mapworld.data.datamodule.DrivingDataModule
   init_args:
     source:
+      class_path: mapworld.data.datamodule.WorldSource
       init_args:
         world:
           train_size: 320

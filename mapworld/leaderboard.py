@@ -194,7 +194,8 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
     config_args = [a for c in layers for a in ("--config", c)]
     common = [f"--seed_everything={seed}", f"--trainer.logger.init_args.save_dir={directory}",
               "--trainer.logger.init_args.version=0", "--trainer.enable_progress_bar=false"]
-    record = {"entry": entry.name, "seed": seed, "configs": layers, "config_hash": digest, "split": plan.split,
+    record = {"entry": entry.name, "seed": seed, "configs": layers, "given_ckpt": entry.ckpt, "config_hash": digest,
+              "split": plan.split,
               "commit": _commit(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     t0 = time.perf_counter()
     try:

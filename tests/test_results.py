@@ -1,0 +1,56 @@
+"""The leaderboards committed under results/ are machine-written and still match the configs: every
+finished run's record names its configs by a hash that the files in the repository still give, its
+per-scene scores cover the whole test split, and each leaderboard's rows are the means of those scores."""
+
+import csv
+import json
+import pathlib
+
+import numpy as np
+import pytest
+
+from mapworld.leaderboard import files_hash
+
+ROOT = pathlib.Path(__file__).parents[1]
+RECORDS = sorted((ROOT / "results").glob("*/runs/*/seed_*/record.json"))
+BOARDS = sorted((ROOT / "results").glob("*/leaderboard.json"))
+
+
+def _scenes(path: str) -> list[dict]:
+    with open(ROOT / path) as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.skipif(not RECORDS, reason="no leaderboard runs committed under results/")
+@pytest.mark.parametrize("record", RECORDS, ids=[str(p.parent.relative_to(ROOT / "results")) for p in RECORDS])
+def test_committed_run_records_match_the_configs_and_cover_the_split(record, monkeypatch):
+    from mapworld.cli import data_from_configs
+
+    monkeypatch.chdir(ROOT)
+    r = json.loads(record.read_text())
+    assert r["status"] in ("done", "failed") and r["commit"] and r["wall_s"] > 0
+    assert files_hash(r["configs"] + ([r["given_ckpt"]] if r.get("given_ckpt") else [])) == r["config_hash"], \
+        f"{record}: its configs changed since the run; rerun the leaderboard"
+    if r["status"] == "done":
+        size = data_from_configs(r["configs"]).source.world.size(r["split"])
+        rows = _scenes(r["per_scene"])
+        assert len(rows) == size and len({row["token"] for row in rows}) == size
+
+
+@pytest.mark.skipif(not BOARDS, reason="no leaderboard committed under results/")
+@pytest.mark.parametrize("board", BOARDS, ids=[p.parent.name for p in BOARDS])
+def test_committed_leaderboards_are_the_means_of_their_runs(board, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    result = json.loads(board.read_text())
+    for key in ("command", "commit", "split", "split_identity", "seeds", "machine", "wall_s", "config_hashes"):
+        assert result[key], key
+    runs = [json.loads(p.read_text()) for p in board.parent.glob("runs/*/seed_*/record.json")]
+    for row in result["rows"]:
+        done = [r for r in runs if r["entry"] == row["entry"] and r["status"] == "done"]
+        assert files_hash(done[0]["configs"]) == result["config_hashes"][row["entry"]] if done else True
+        if row["status"] != "done":
+            continue
+        assert row["seeds"] == len(done)
+        means = [np.mean([float(s["pdms"]) for s in _scenes(r["per_scene"])]) for r in done]
+        assert row["pdms"] == pytest.approx(float(np.mean(means)), abs=1e-9)
+    assert (board.parent / "leaderboard.md").read_text().startswith("# Leaderboard")
