@@ -210,9 +210,11 @@ def _anchor_scores(args: argparse.Namespace) -> None:
 def _leaderboard(args: argparse.Namespace) -> None:
     from .leaderboard import load_plan, run
 
-    records = run(load_plan(args.config, quick=args.quick, results=args.results))
-    failed = [r for r in records if r["status"] != "done"]
-    print(f"leaderboard: {len(records) - len(failed)} runs done, {len(failed)} failed; tables in "
+    records = run(load_plan(args.config, quick=args.quick, results=args.results), only=args.only)
+    failed = [r for r in records if r["status"] == "failed"]
+    pending = [r for r in records if r["status"] == "pending"]
+    print(f"leaderboard: {len(records) - len(failed) - len(pending)} runs done, {len(failed)} failed, "
+          f"{len(pending)} not run yet; tables in "
           f"{load_plan(args.config, quick=args.quick, results=args.results).results}")
 
 
@@ -317,6 +319,8 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument("--config", default="configs/leaderboard.yaml")
     lb.add_argument("--quick", action="store_true", help="the config's quick section: one seed, short runs")
     lb.add_argument("--results", default=None, help="results folder (default: the config's)")
+    lb.add_argument("--only", nargs="+", metavar="ENTRY", help="run just these entries now; tabulate the others "
+                    "from their records (a resumable piece of a long leaderboard)")
     lb.set_defaults(func=_leaderboard)
     return parser
 

@@ -233,8 +233,21 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
     return record
 
 
-def run(plan: Plan, echo=print) -> list[dict]:
-    """Every entry x seed (resuming), then :func:`collect`. Refuses a results folder of another split."""
+def existing_record(plan: Plan, entry: Entry, seed: int) -> dict:
+    """The recorded run of entry x seed, or a ``pending`` stand-in when there is none."""
+    path = plan.results / "runs" / entry.name / f"seed_{seed}" / RECORD
+    if path.is_file():
+        return {**json.loads(path.read_text()), "skipped": True}
+    return {"entry": entry.name, "seed": seed, "status": "pending"}
+
+
+def run(plan: Plan, echo=print, only: list[str] | None = None) -> list[dict]:
+    """Every entry x seed (resuming), then :func:`collect`; ``only``: run just these entries now (a piece
+    of a long leaderboard) and tabulate the others from their records. Refuses a results folder of
+    another split."""
+    unknown = sorted(set(only or ()) - {e.name for e in plan.entries})
+    if unknown:
+        raise LeaderboardError(f"--only: {unknown[0]!r} is not an entry of {plan.source}")
     identities = {e.name: test_identity(plan, e) for e in plan.entries}
     if len(set(identities.values())) != 1:
         raise LeaderboardError(f"entries are tested on different scenes (split identities {identities}); "
@@ -253,6 +266,9 @@ def run(plan: Plan, echo=print) -> list[dict]:
     t0 = time.perf_counter()
     for entry in plan.entries:
         for seed in plan.seeds:
+            if only is not None and entry.name not in only:
+                records.append(existing_record(plan, entry, seed))
+                continue
             record = run_entry(plan, entry, seed)
             state = "kept" if record.get("skipped") else record["status"]
             echo(f"leaderboard: {entry.name} seed {seed}: {state} ({record.get('wall_s', 0):.0f} s)"
@@ -347,9 +363,10 @@ def collect(plan: Plan, records: list[dict], identity: str, wall_s: float) -> di
     rows, scene_means, failed = [], {}, []
     for entry in plan.entries:
         done = [r for r in by_entry.get(entry.name, []) if r["status"] == "done"]
-        failed += [r for r in by_entry.get(entry.name, []) if r["status"] != "done"]
+        failed += [r for r in by_entry.get(entry.name, []) if r["status"] == "failed"]
         if not done:
-            rows.append({"entry": entry.name, "tables": list(entry.tables), "seeds": 0, "status": "failed"})
+            state = "failed" if any(r["status"] == "failed" for r in by_entry.get(entry.name, [])) else "pending"
+            rows.append({"entry": entry.name, "tables": list(entry.tables), "seeds": 0, "status": state})
             continue
         per_seed = [_read_scenes(r["per_scene"]) for r in done]
         summaries = [json.loads(Path(r["summary"]).read_text()) for r in done]
@@ -430,7 +447,8 @@ def _table(rows: list[dict], columns: list[tuple[str, str]], std: bool = False) 
     lines = ["| method | " + " | ".join(h for _, h in columns) + " |", "|---" * (len(columns) + 1) + "|"]
     for r in rows:
         if r["status"] != "done":
-            lines.append(f"| {r['entry']} | failed (see leaderboard.json) |" + " |" * (len(columns) - 1))
+            state = "failed (see leaderboard.json)" if r["status"] == "failed" else "not run yet"
+            lines.append(f"| {r['entry']} | {state} |" + " |" * (len(columns) - 1))
             continue
         cells = []
         for key, _ in columns:

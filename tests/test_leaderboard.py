@@ -73,6 +73,16 @@ def test_leaderboard_writes_every_table_resumes_and_reports_failures(plan_file, 
     assert {r["entry"] for r in again if r.get("skipped")} == {"constant_velocity", "ego_mlp"}
     for name, mtime in kept.items():
         assert (plan.results / "runs" / name / "seed_0" / "record.json").stat().st_mtime_ns == mtime
+    # a piece of a long leaderboard: run only some entries, tabulate the others from their records
+    bigger = yaml.safe_load(plan_file.read_text())
+    bigger["entries"].append({"name": "transfuser", "config": "zoo/transfuser.yaml"})
+    plan_file.write_text(yaml.safe_dump(bigger))
+    piece = run(load_plan(str(plan_file)), echo=lambda *_: None, only=["constant_velocity"])
+    assert {r["entry"]: r["status"] for r in piece} == {"constant_velocity": "done", "ego_mlp": "done",
+                                                        "broken": "failed", "transfuser": "pending"}
+    assert "| transfuser | not run yet |" in (out / "leaderboard.md").read_text()
+    with pytest.raises(LeaderboardError, match="'nobody' is not an entry"):
+        run(load_plan(str(plan_file)), echo=lambda *_: None, only=["nobody"])
     # a results folder of another split is refused
     other = yaml.safe_load(plan_file.read_text())
     other["split"] = "val"

@@ -1,0 +1,9 @@
+hidden_dim: 512
+lr: 0.0001
+human_penalty_filter: true
+max_scored_modes: 6
+bev_images: 4
+weight_decay: 0.0
+lr_schedule: constant
+warmup_steps: 0
+_instantiator: lightning.pytorch.cli.instantiate_module
