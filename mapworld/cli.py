@@ -114,15 +114,15 @@ def _score(args: argparse.Namespace) -> None:
 
 def data_from_configs(paths: list[str]):
     """The data module that ``lightning fit --config P1 --config P2 ...`` would build (the ``data``
-    sections of the configs merged, later ones overriding), without building the model."""
+    sections of the configs merged, later ones overriding; the default data module where none has
+    one), without building the model."""
     from jsonargparse import ArgumentParser
     from lightning.pytorch import LightningDataModule
     from omegaconf import OmegaConf
 
     sections = [OmegaConf.load(p).get("data") for p in paths]
-    merged = OmegaConf.to_container(OmegaConf.merge(*[d for d in sections if d is not None] or [{}]))
-    if not merged:
-        raise ValueError(f"--data: no 'data' section in {', '.join(paths)}")
+    default = {"class_path": "mapworld.data.datamodule.DrivingDataModule"}  # what the CLI builds without one
+    merged = OmegaConf.to_container(OmegaConf.merge(default, *[d for d in sections if d is not None]))
     parser = ArgumentParser(exit_on_error=False)
     parser.add_subclass_arguments(LightningDataModule, "data", required=True)
     config = parser.parse_object({"data": merged})
