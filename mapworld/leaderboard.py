@@ -218,6 +218,7 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
                 ckpt = str(best[-1] if best else saved / "last.ckpt")  # last: the run never validated
             else:
                 record.pop("fit_s")
+        record["trained"] = "fit_s" in record
         args = ["test", *config_args, *common, "--trainer.logger.init_args.name=test",
                 "--trainer.limit_test_batches=null"]
         _mapworld(args + ([f"--ckpt_path={ckpt}"] if ckpt else []), directory / "test.log", "test")
@@ -265,10 +266,14 @@ def run(plan: Plan, echo=print, only: list[str] | None = None) -> list[dict]:
     records = []
     t0 = time.perf_counter()
     for entry in plan.entries:
-        for seed in plan.seeds:
+        for i, seed in enumerate(plan.seeds):
             if only is not None and entry.name not in only:
-                records.append(existing_record(plan, entry, seed))
+                record = existing_record(plan, entry, seed)
+                if i == 0 or record["status"] != "pending":
+                    records.append(record)
                 continue
+            if i > 0 and records[-1].get("trained") is False:
+                break  # nothing was trained (a reference planner, a given checkpoint): another seed is the same run
             record = run_entry(plan, entry, seed)
             state = "kept" if record.get("skipped") else record["status"]
             echo(f"leaderboard: {entry.name} seed {seed}: {state} ({record.get('wall_s', 0):.0f} s)"

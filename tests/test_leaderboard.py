@@ -23,7 +23,7 @@ def plan_file(tmp_path, monkeypatch):
     broken = yaml.safe_load((ROOT / "zoo" / "ego_mlp.yaml").read_text())
     broken["model"]["init_args"]["lr"] = -1.0  # the optimiser refuses it: fit fails
     (tmp_path / "broken.yaml").write_text(yaml.safe_dump(broken))
-    config = {"results": str(tmp_path / "results"), "split": "test", "seeds": [0], "reference": "ego_mlp",
+    config = {"results": str(tmp_path / "results"), "split": "test", "seeds": [0, 1], "reference": "ego_mlp",
               "overlays": ["configs/data/world_tiny.yaml", str(short)],
               "entries": [{"name": "constant_velocity", "config": "zoo/constant_velocity.yaml"},
                           {"name": "ego_mlp", "config": "zoo/ego_mlp.yaml"},
@@ -36,8 +36,10 @@ def plan_file(tmp_path, monkeypatch):
 def test_leaderboard_writes_every_table_resumes_and_reports_failures(plan_file, tmp_path):
     plan = load_plan(str(plan_file))
     records = run(plan, echo=lambda *_: None)
-    status = {r["entry"]: r["status"] for r in records}
-    assert status == {"constant_velocity": "done", "ego_mlp": "done", "broken": "failed"}
+    status = {(r["entry"], r["seed"]): r["status"] for r in records}
+    # constant velocity trains nothing: one run stands for every seed
+    assert status == {("constant_velocity", 0): "done", ("ego_mlp", 0): "done", ("ego_mlp", 1): "done",
+                      ("broken", 0): "failed", ("broken", 1): "failed"}
     failed = next(r for r in records if r["entry"] == "broken")
     assert failed["reason"].startswith("fit failed") and pathlib.Path(failed["log"]).is_file()
     assert "lr" in pathlib.Path(failed["log"]).read_text().lower()
@@ -49,9 +51,11 @@ def test_leaderboard_writes_every_table_resumes_and_reports_failures(plan_file, 
     assert list(rows) == ["constant_velocity", "ego_mlp", "broken"] and rows["broken"]["status"] == "failed"
     for name in ("constant_velocity", "ego_mlp"):
         row = rows[name]
-        assert row["scenes"] == 8 and row["seeds"] == 1  # the whole tiny test split
-        per_scene = list(csv.DictReader(open(next(r for r in records if r["entry"] == name)["per_scene"])))
-        assert row["pdms"] == pytest.approx(np.mean([float(r["pdms"]) for r in per_scene]))
+        runs = [r for r in records if r["entry"] == name]
+        assert row["scenes"] == 8 and row["seeds"] == len(runs)  # the whole tiny test split
+        means = [np.mean([float(s["pdms"]) for s in csv.DictReader(open(r["per_scene"]))]) for r in runs]
+        assert row["pdms"] == pytest.approx(np.mean(means))
+        assert row["pdms_std"] == pytest.approx(np.std(means, ddof=1) if len(means) > 1 else 0.0)
         assert row["latency_ms"] > 0 and row["trajectories"] == 1
         lo, hi = row["pdms_ci95"]
         assert lo <= row["pdms"] <= hi
@@ -67,19 +71,23 @@ def test_leaderboard_writes_every_table_resumes_and_reports_failures(plan_file, 
     with open(out / "leaderboard.csv") as f:
         assert [r["entry"] for r in csv.DictReader(f)] == ["constant_velocity", "ego_mlp", "broken"]
     # resuming: finished runs are kept untouched, the failed one is tried again
-    kept = {r["entry"]: pathlib.Path(plan.results / "runs" / r["entry"] / "seed_0" / "record.json").stat().st_mtime_ns
-            for r in records if r["status"] == "done"}
+    def record_file(r):
+        return plan.results / "runs" / r["entry"] / f"seed_{r['seed']}" / "record.json"
+
+    kept = {record_file(r): record_file(r).stat().st_mtime_ns for r in records if r["status"] == "done"}
     again = run(plan, echo=lambda *_: None)
-    assert {r["entry"] for r in again if r.get("skipped")} == {"constant_velocity", "ego_mlp"}
-    for name, mtime in kept.items():
-        assert (plan.results / "runs" / name / "seed_0" / "record.json").stat().st_mtime_ns == mtime
+    assert {(r["entry"], r["seed"]) for r in again if r.get("skipped")} == {("constant_velocity", 0), ("ego_mlp", 0),
+                                                                            ("ego_mlp", 1)}
+    for path, mtime in kept.items():
+        assert path.stat().st_mtime_ns == mtime
     # a piece of a long leaderboard: run only some entries, tabulate the others from their records
     bigger = yaml.safe_load(plan_file.read_text())
     bigger["entries"].append({"name": "transfuser", "config": "zoo/transfuser.yaml"})
     plan_file.write_text(yaml.safe_dump(bigger))
     piece = run(load_plan(str(plan_file)), echo=lambda *_: None, only=["constant_velocity"])
-    assert {r["entry"]: r["status"] for r in piece} == {"constant_velocity": "done", "ego_mlp": "done",
-                                                        "broken": "failed", "transfuser": "pending"}
+    assert {(r["entry"], r["seed"]): r["status"] for r in piece} == {
+        ("constant_velocity", 0): "done", ("ego_mlp", 0): "done", ("ego_mlp", 1): "done", ("broken", 0): "failed",
+        ("broken", 1): "failed", ("transfuser", 0): "pending"}
     assert "| transfuser | not run yet |" in (out / "leaderboard.md").read_text()
     with pytest.raises(LeaderboardError, match="'nobody' is not an entry"):
         run(load_plan(str(plan_file)), echo=lambda *_: None, only=["nobody"])
