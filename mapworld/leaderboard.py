@@ -136,7 +136,7 @@ def _commit() -> str:
         return "unknown"
 
 
-def tested_split_identity(plan: Plan, entry: Entry) -> str:
+def identity_of_tested_split(plan: Plan, entry: Entry) -> str:
     """The identity of the split this entry is tested on (``DataSource.identity``)."""
     from .cli import data_from_configs
 
@@ -249,7 +249,7 @@ def run(plan: Plan, echo=print, only: list[str] | None = None) -> list[dict]:
     unknown = sorted(set(only or ()) - {e.name for e in plan.entries})
     if unknown:
         raise LeaderboardError(f"--only: {unknown[0]!r} is not an entry of {plan.source}")
-    identities = {e.name: tested_split_identity(plan, e) for e in plan.entries}
+    identities = {e.name: identity_of_tested_split(plan, e) for e in plan.entries}
     if len(set(identities.values())) != 1:
         raise LeaderboardError(f"entries are tested on different scenes (split identities {identities}); "
                                "give them the same data for the test split")

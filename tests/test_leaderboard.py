@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from mapworld.leaderboard import LeaderboardError, load_plan, paired_bootstrap, run, tested_split_identity
+from mapworld.leaderboard import LeaderboardError, load_plan, paired_bootstrap, run, identity_of_tested_split
 
 ROOT = pathlib.Path(__file__).parents[1]
 
@@ -130,7 +130,7 @@ def test_shipped_leaderboards_list_every_zoo_entry_and_paper_ablation(monkeypatc
     main = load_plan("configs/leaderboard.yaml")
     assert {e.configs[0] for e in main.entries} == {f"zoo/{p.name}" for p in (ROOT / "zoo").glob("*.yaml")}
     # every entry, with or without a data section, on its own training subset, tests on the same scenes
-    assert len({tested_split_identity(main, e) for e in main.entries}) == 1
+    assert len({identity_of_tested_split(main, e) for e in main.entries}) == 1
     assert main.seeds == (0, 1) and main.reference == "map_world" and not main.quick
     quick = load_plan("configs/leaderboard.yaml", quick=True)
     assert quick.seeds == (0,) and quick.overlays == ("configs/leaderboard_quick.yaml",)
