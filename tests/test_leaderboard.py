@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from mapworld.leaderboard import LeaderboardError, load_plan, paired_bootstrap, run, identity_of_tested_split
+from mapworld.leaderboard import LeaderboardError, identity_of_tested_split, load_plan, paired_bootstrap, run
 
 ROOT = pathlib.Path(__file__).parents[1]
 
