@@ -42,8 +42,9 @@ def test_committed_run_records_match_the_configs_and_cover_the_split(record, mon
 def test_committed_leaderboards_are_the_means_of_their_runs(board, monkeypatch):
     monkeypatch.chdir(ROOT)
     result = json.loads(board.read_text())
-    for key in ("command", "commit", "split", "split_identity", "seeds", "machine", "wall_s", "config_hashes"):
+    for key in ("command", "commit", "split", "split_identity", "seeds", "machine", "config_hashes"):
         assert result[key], key
+    assert result["wall_s"] >= 0 and result["runs_wall_s"] > 0  # wall_s: this call's runs (0 when it only tabulated)
     runs = [json.loads(p.read_text()) for p in board.parent.glob("runs/*/seed_*/record.json")]
     for row in result["rows"]:
         done = [r for r in runs if r["entry"] == row["entry"] and r["status"] == "done"]
