@@ -210,12 +210,22 @@ def _anchor_scores(args: argparse.Namespace) -> None:
 def _leaderboard(args: argparse.Namespace) -> None:
     from .leaderboard import load_plan, run
 
-    records = run(load_plan(args.config, quick=args.quick, results=args.results), only=args.only)
+    plan = load_plan(args.config, quick=args.quick, results=args.results)
+    records = run(plan, only=args.only)
     failed = [r for r in records if r["status"] == "failed"]
     pending = [r for r in records if r["status"] == "pending"]
     print(f"leaderboard: {len(records) - len(failed) - len(pending)} runs done, {len(failed)} failed, "
-          f"{len(pending)} not run yet; tables in "
-          f"{load_plan(args.config, quick=args.quick, results=args.results).results}")
+          f"{len(pending)} not run yet; tables in {plan.results}")
+
+
+def _split_file_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of the commands that write a file per training split into the data cache."""
+    p.add_argument("--data", action="append", metavar="CONFIG", help="the run's config(s), as given to fit")
+    p.add_argument("--split", default="train", choices=["train", "val", "test", "ood"])
+    p.add_argument("--root", default=None, help="data cache directory (default $MAPWORLD_CACHE or ~/.cache/mapworld)")
+    p.add_argument("--out", default=None, help="write here instead of the cache directory")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--if-missing", action="store_true", help="keep a valid file that is already there")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -295,25 +305,15 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--k", type=int, required=True, help="number of anchors (DiffusionDrive 20, WoTE 256)")
     a.add_argument("--dims", required=True, choices=["xy", "xyh"], help="xy: KMeans (DiffusionDrive); "
                    "xyh: MiniBatchKMeans (WoTE)")
-    a.add_argument("--data", action="append", metavar="CONFIG", help="the run's config(s), as given to fit")
-    a.add_argument("--split", default="train", choices=["train", "val", "test", "ood"])
-    a.add_argument("--root", default=None, help="data cache directory (default $MAPWORLD_CACHE or ~/.cache/mapworld)")
-    a.add_argument("--out", default=None, help="write here instead of the cache directory")
-    a.add_argument("--workers", type=int, default=2)
+    _split_file_arguments(a)
     a.add_argument("--seed", type=int, default=0, help="k-means random_state")
-    a.add_argument("--if-missing", action="store_true", help="keep a valid file that is already there")
     a.set_defaults(func=_anchors)
     r = sub.add_parser("anchor-scores", help="NC, DAC, EP, TTC and comfort of every xyh anchor on every sample of "
                        "a training split (WoTE's simulation-reward targets)")
     r.add_argument("--k", type=int, required=True, help="number of anchors (the xyh file of `mapworld anchors`)")
-    r.add_argument("--data", action="append", metavar="CONFIG", help="the run's config(s), as given to fit")
-    r.add_argument("--split", default="train", choices=["train", "val", "test", "ood"])
+    _split_file_arguments(r)
     r.add_argument("--anchors", default=None, help="anchor file (default: the cache's file for the split)")
-    r.add_argument("--root", default=None, help="data cache directory (default $MAPWORLD_CACHE or ~/.cache/mapworld)")
-    r.add_argument("--out", default=None, help="write here instead of the cache directory")
-    r.add_argument("--workers", type=int, default=2)
     r.add_argument("--chunk", type=int, default=16, help="samples scored together")
-    r.add_argument("--if-missing", action="store_true", help="keep a valid file that is already there")
     r.set_defaults(func=_anchor_scores)
     lb = sub.add_parser("leaderboard", help="train and test zoo entries over seeds; tables, plots (docs/leaderboard.md)")
     lb.add_argument("--config", default="configs/leaderboard.yaml")

@@ -50,6 +50,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..data.contract import Dims
+from ..data.profiles import get_profile
+from ..data.world.config import WorldConfig
 from .anchors import AnchorSet, SimRewardTable
 from .heads import BEVSemanticHead, bound_heading
 from .losses import soft_cross_entropy, softmax_focal_loss
@@ -172,10 +175,6 @@ class WoTE(TransFuser):
                  sim_reward_weight: float = 1.0, bev_semantic_weight: float = 10.0,
                  future_bev_semantic_weight: float = 0.1, focal_alpha: float = 0.5, focal_gamma: float = 2.0,
                  lr: float = 1e-4, weight_decay: float = 1e-4, lr_schedule: str = "cosine", **kwargs):
-        from ..data.contract import Dims
-        from ..data.profiles import get_profile
-        from ..data.world.config import WorldConfig
-
         if num_anchors < 1:
             raise ValueError(f"num_anchors={num_anchors}: need at least 1 anchor")
         if len(reward_weights) != 4:
