@@ -338,7 +338,8 @@ def resolve_model_from_data(config) -> str | None:
         return None
     if "future_bev_horizons" in model_args and model_args.future_bev_horizons is None:
         world = source.get("init_args.world")
-        horizons = world.get("future_bev_horizons") if hasattr(world, "get") else None
+        horizons = world.get("future_bev_horizons") if hasattr(world, "get") else \
+            source.get("init_args.future_bev_horizons")  # a source without a world (NAVSIM) names them itself
         if horizons is not None:
             model_args.future_bev_horizons = list(horizons)
     if "profile" not in model_args:

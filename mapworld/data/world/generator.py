@@ -313,7 +313,7 @@ class EmbeddedWorld:
         light_red[:n] = states[1:n + 1] == 2
         # route centerline from 20 m behind the ego
         line = self._route_line(m, plan, float(roll.s[0, K_NOW]))
-        route, route_valid = _route_points(line, origin)
+        route, route_valid = route_points(line, origin)
         # agents: the max_agents nearest at t = 0
         A = self.config.max_agents
         boxes = _local_boxes(agents, slice(K_NOW, K_NOW + HORIZON_STEPS), origin)  # (51, N, 5)
@@ -390,7 +390,9 @@ def _local_boxes(agents: Agents, k, origin: np.ndarray) -> np.ndarray:
     return np.concatenate([to_local(b[..., :2], origin), wrap_angle(b[..., 2:3] - origin[2]), b[..., 3:5]], -1)
 
 
-def _route_points(line: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def route_points(line: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``scene.route`` / ``route_valid``: a global centerline (N, 2) resampled every 1 m from 20 m
+    behind its point nearest the ego, as poses in the frame of ``origin``."""
     from .geometry import cumulative_length, headings
 
     cum = cumulative_length(line)

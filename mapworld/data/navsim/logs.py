@@ -1,0 +1,163 @@
+"""NAVSIM's OpenScene logs: the data root, log pickles, frame dicts and scene windows.
+
+Layout and keys follow ../shared/reference/navsim-data-and-metrics.md, sections 1 and 5,
+read from autonomousvision/navsim@0a380a9 (``navsim/common/dataloader.py``,
+``navsim/common/dataclasses.py``) and OpenDriveLab/OpenScene
+(``DriveEngine/process_data/create_openscene_metadata.py``, which writes the frame dicts).
+
+Trust: a log is a pickle, and unpickling runs code. :func:`load_log` therefore opens only
+files under the configured ``OPENSCENE_DATA_ROOT`` (symlinks resolved) and nothing else;
+never point the root at files you downloaded from somewhere you do not trust.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pickle
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+DATA_ROOT_ENV = "OPENSCENE_DATA_ROOT"
+MAPS_ROOT_ENV = "NUPLAN_MAPS_ROOT"
+NUM_HISTORY_FRAMES = 4  # navsim SceneFilter default (dataloader.py / dataclasses.py)
+NUM_FUTURE_FRAMES = 10
+FRAME_INTERVAL_S = 0.5  # logs are nuPlan at 2 Hz (OpenScene --sample-interval 10 on 20 Hz)
+CAMERAS = ("CAM_F0", "CAM_L0", "CAM_L1", "CAM_L2", "CAM_R0", "CAM_R1", "CAM_R2", "CAM_B0")
+
+# Frame-dict keys the reader uses; written by OpenScene create_openscene_metadata.py and read by
+# navsim/common/dataclasses.py (Frame / EgoStatus / Annotations / Cameras / Lidar, from_scene_dict_list).
+FRAME_KEYS = (
+    "token", "timestamp", "log_name", "map_location", "roadblock_ids", "traffic_lights",
+    "ego2global_translation", "ego2global_rotation", "ego_dynamic_state", "driving_command",
+    "lidar_path", "cams",
+)
+CAMERA_KEYS = ("data_path", "sensor2lidar_rotation", "sensor2lidar_translation", "cam_intrinsic", "distortion")
+ANNOTATION_KEYS = ("gt_boxes", "gt_names", "gt_velocity_3d", "instance_tokens", "track_tokens")
+
+
+class NavsimDataError(ValueError):
+    """NAVSIM data that cannot be read as NAVSIM lays it out; the message names the file, key or token."""
+
+
+@dataclass(frozen=True)
+class DataRoots:
+    """``OPENSCENE_DATA_ROOT`` (logs, sensor blobs) and ``NUPLAN_MAPS_ROOT`` (map GeoPackages)."""
+
+    data: Path
+    maps: Path
+
+    @staticmethod
+    def resolve(data_root: str | None = None, maps_root: str | None = None) -> DataRoots:
+        """Explicit paths win; otherwise the environment variables; a missing one is named."""
+        roots = []
+        for given, env in ((data_root, DATA_ROOT_ENV), (maps_root, MAPS_ROOT_ENV)):
+            value = given or os.environ.get(env)
+            if not value:
+                raise NavsimDataError(f"{env} is not set: export {env}=<path> (docs/navsim.md) or pass it in the "
+                                      f"data config")
+            path = Path(value).expanduser()
+            if not path.is_dir():
+                raise NavsimDataError(f"{env}={value}: not a directory")
+            roots.append(path.resolve())
+        return DataRoots(*roots)
+
+    def logs(self, log_split: str) -> Path:
+        return self.data / "navsim_logs" / log_split
+
+    def sensors(self, log_split: str) -> Path:
+        return self.data / "sensor_blobs" / log_split
+
+
+def load_log(path: Path, roots: DataRoots, annotated: bool = True) -> list[dict]:
+    """The frames of one log pickle, each checked for :data:`FRAME_KEYS` (and ``anns`` if ``annotated``).
+
+    Only files inside ``roots.data`` are unpickled (see the module docstring).
+    """
+    resolved = Path(path).resolve()
+    if not resolved.is_relative_to(roots.data):
+        raise NavsimDataError(f"{path}: outside {DATA_ROOT_ENV}={roots.data}; logs are pickles and are loaded "
+                              "only from the configured data root")
+    try:
+        with open(resolved, "rb") as f:
+            frames = pickle.load(f)  # noqa: S301 - trusted root, see the module docstring
+    except FileNotFoundError:
+        raise NavsimDataError(f"{path}: log not found") from None
+    except (pickle.UnpicklingError, EOFError, AttributeError, ImportError) as err:
+        raise NavsimDataError(f"{path}: not a readable log pickle ({type(err).__name__}: {err})") from None
+    if not isinstance(frames, list) or not all(isinstance(f, dict) for f in frames):
+        raise NavsimDataError(f"{path}: expected a list of frame dicts, got {type(frames).__name__}")
+    for i, frame in enumerate(frames):
+        check_frame(frame, f"{path.name} frame {i}", annotated)
+    return frames
+
+
+def check_frame(frame: dict, where: str, annotated: bool) -> None:
+    keys = FRAME_KEYS + (("anns",) if annotated else ())
+    for key in keys:
+        if key not in frame:
+            raise NavsimDataError(f"{where} ({frame.get('token', '?')}): frame dict lacks {key!r}")
+    for cam in ("CAM_L0", "CAM_F0", "CAM_R0"):
+        if cam not in frame["cams"]:
+            raise NavsimDataError(f"{where} ({frame['token']}): cams lacks {cam!r}")
+        for key in CAMERA_KEYS:
+            if key not in frame["cams"][cam]:
+                raise NavsimDataError(f"{where} ({frame['token']}): cams[{cam!r}] lacks {key!r}")
+    if annotated:
+        for key in ANNOTATION_KEYS:
+            if key not in frame["anns"]:
+                raise NavsimDataError(f"{where} ({frame['token']}): anns lacks {key!r}")
+
+
+def scene_windows(frames: list[dict], num_history: int = NUM_HISTORY_FRAMES, num_future: int = NUM_FUTURE_FRAMES,
+                  frame_interval: int | None = None, has_route: bool = True) -> list[tuple[int, int]]:
+    """(start, current) frame indices of the scene windows of one log, as navsim's ``filter_scenes``.
+
+    Windows of ``num_history + num_future`` frames start every ``frame_interval`` frames
+    (default: the window length, so they do not overlap; navtrain / navtest use 1); shorter
+    ones are dropped, and with ``has_route`` those whose current frame (index
+    ``num_history - 1`` of the window) has no roadblock ids. The scene token is that frame's.
+    """
+    length = num_history + num_future
+    step = frame_interval or length
+    out = []
+    for start in range(0, len(frames), step):
+        if start + length > len(frames):
+            break
+        current = start + num_history - 1
+        if has_route and len(frames[current]["roadblock_ids"]) == 0:
+            continue
+        out.append((start, current))
+    return out
+
+
+def quaternion_yaw(q) -> float:
+    """Yaw of a quaternion [w, x, y, z] (pyquaternion ``yaw_pitch_roll[0]``, as navsim uses)."""
+    w, x, y, z = (float(v) for v in q)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def global_pose(frame: dict) -> np.ndarray:
+    """Rear-axle pose (x, y, heading) of a frame in the map frame (``ego2global_*``)."""
+    t = np.asarray(frame["ego2global_translation"], np.float64)
+    return np.array([t[0], t[1], quaternion_yaw(frame["ego2global_rotation"])])
+
+
+def read_token_list(path: str | Path) -> tuple[list[str] | None, list[str]]:
+    """(log names or None, tokens) from a navsim scene-filter yaml (keys ``log_names``, ``tokens``,
+    as ``config/common/train_test_split/scene_filter/navtrain.yaml``) or a text file, one token per line."""
+    from omegaconf import OmegaConf
+
+    path = Path(path)
+    if not path.is_file():
+        raise NavsimDataError(f"{path}: token list not found")
+    if path.suffix in (".yaml", ".yml"):
+        cfg = OmegaConf.to_container(OmegaConf.load(path))
+        if not isinstance(cfg, dict) or "tokens" not in cfg:
+            raise NavsimDataError(f"{path}: a scene-filter yaml needs a 'tokens' list")
+        logs = cfg.get("log_names")
+        return ([str(n) for n in logs] if logs else None), [str(t) for t in cfg["tokens"] or []]
+    lines = [line.strip() for line in path.read_text().splitlines()]
+    return None, [line for line in lines if line and not line.startswith("#")]

@@ -1,0 +1,206 @@
+"""nuPlan map GeoPackages read without nuplan-devkit (pyogrio + shapely + pyproj: ``pip install mapworld[navsim]``).
+
+Layout, layer names and columns as nuplan-devkit v1.2 reads them
+(motional/nuplan-devkit@ce3c323, ``nuplan/database/maps_db/gpkg_mapsdb.py``
+``GPKGMapsDB.load_vector_layer`` / ``_get_gpkg_file_path``, ``nuplan/common/maps/nuplan_map/nuplan_map.py``
+``NuPlanMap._vector_layer_mapping`` / ``get_proximal_map_objects``):
+
+- ``$NUPLAN_MAPS_ROOT/nuplan-maps-v1.0.json`` maps a location to ``{"version": ...}``; the map is
+  ``<location>/<version>/map.gpkg``.
+- The attribute table ``meta`` (columns ``key``, ``value``) holds ``projectedCoordSystem``; every
+  layer is reprojected from its stored CRS to it (UTM metres), as the devkit's ``to_crs``.
+- Object ids are the GeoPackage feature ids as strings (the devkit's ``fid`` column);
+  ``*_fid`` reference columns are integers.
+- A proximal query keeps the objects whose geometry intersects the axis-aligned square of
+  half-side ``radius`` around the point (``get_proximal_map_objects``); lane connectors are
+  queried by their ``lane_connectors`` line, their polygon is the row of
+  ``gen_lane_connectors_scaled_width_polygons`` with that ``lane_connector_fid``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from .logs import MAPS_ROOT_ENV, NavsimDataError
+
+MAP_VERSION = "nuplan-maps-v1.0"
+# navsim/common/dataclasses.py Scene._build_map_api asserts map_location in these (nuplan MAP_LOCATIONS)
+MAP_LOCATIONS = ("sg-one-north", "us-ma-boston", "us-nv-las-vegas-strip", "us-pa-pittsburgh-hazelwood")
+
+# SemanticMapLayer -> GeoPackage layer (nuplan_map.py NuPlanMap._vector_layer_mapping)
+LANE = "lanes_polygons"
+LANE_CONNECTOR = "lane_connectors"
+LANE_CONNECTOR_POLYGON = "gen_lane_connectors_scaled_width_polygons"  # nuplan_map._LANE_CONNECTOR_POLYGON_LAYER
+ROADBLOCK = "lane_groups_polygons"
+ROADBLOCK_CONNECTOR = "lane_group_connectors"
+INTERSECTION = "intersections"
+WALKWAYS = "walkways"
+CROSSWALK = "crosswalks"
+CARPARK_AREA = "carpark_areas"
+GENERIC_DRIVABLE_AREA = "generic_drivable_areas"
+STOP_LINE = "stop_polygons"
+BASELINE_PATHS = "baseline_paths"
+
+# Drivable area as NAVSIM's scorer builds it: PDMDrivableMap.from_simulation over ROADBLOCK, ROADBLOCK_CONNECTOR,
+# INTERSECTION and CARPARK_AREA (navsim@0a380a9 .../pdm_planner/observation/pdm_occupancy_map.py). The devkit's
+# own DRIVABLE_AREA adds road_segments and generic_drivable_areas (nuplan_map.py _initialize_drivable_area).
+DRIVABLE_LAYERS = (ROADBLOCK, ROADBLOCK_CONNECTOR, INTERSECTION, CARPARK_AREA)
+
+
+@dataclass
+class Layer:
+    """One vector layer in projected metres: ids (feature ids as str), geometries, columns, an R-tree."""
+
+    name: str
+    ids: np.ndarray
+    geometry: np.ndarray
+    columns: dict[str, np.ndarray]
+    tree: shapely.STRtree = field(init=False, repr=False)
+    index: dict[str, int] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.tree = shapely.STRtree(self.geometry)
+        self.index = {fid: i for i, fid in enumerate(self.ids)}
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def column(self, name: str, where: str) -> np.ndarray:
+        if name not in self.columns:
+            raise NavsimDataError(f"{where}: layer {self.name!r} has no column {name!r}")
+        return self.columns[name]
+
+    def proximal(self, x: float, y: float, radius: float) -> np.ndarray:
+        """Row indices whose geometry intersects the square [x - r, x + r] x [y - r, y + r], sorted."""
+        return np.sort(self.tree.query(shapely.box(x - radius, y - radius, x + radius, y + radius),
+                                       predicate="intersects"))
+
+
+def _reference_ids(values: np.ndarray) -> np.ndarray:
+    """An integer ``*_fid`` column as the str ids it refers to ('' where null)."""
+    out = np.empty(len(values), dtype=object)
+    for i, v in enumerate(values):
+        out[i] = "" if v is None or (isinstance(v, float) and np.isnan(v)) else str(int(v))
+    return out
+
+
+class NuPlanMap:
+    """One location's map.gpkg; layers are loaded on first use and kept."""
+
+    def __init__(self, maps_root: Path, location: str):
+        if location not in MAP_LOCATIONS:
+            raise NavsimDataError(f"map_location {location!r}: not a nuPlan map location "
+                                  f"(expected one of {', '.join(MAP_LOCATIONS)})")
+        versions = Path(maps_root) / f"{MAP_VERSION}.json"
+        try:
+            meta = json.loads(versions.read_text())
+        except FileNotFoundError:
+            raise NavsimDataError(f"{versions}: map version file not found ({MAPS_ROOT_ENV}={maps_root})") from None
+        if location not in meta or "version" not in meta[location]:
+            raise NavsimDataError(f"{versions}: no version for map location {location!r}")
+        self.location = location
+        self.path = Path(maps_root) / location / str(meta[location]["version"]) / "map.gpkg"
+        if not self.path.is_file():
+            raise NavsimDataError(f"{self.path}: map of {location!r} not found")
+        self.crs = self._projected_crs()
+        self._layers: dict[str, Layer] = {}
+
+    def _read(self, layer: str, **kwargs):
+        from pyogrio import raw
+        from pyogrio.errors import DataLayerError
+
+        try:
+            return raw.read(str(self.path), layer=layer, return_fids=True, **kwargs)
+        except DataLayerError:
+            raise NavsimDataError(f"{self.path}: no layer {layer!r}") from None
+
+    def _projected_crs(self) -> str:
+        _, _, _, fields = self._read("meta", read_geometry=False)
+        keys, values = (list(f) for f in fields[:2])
+        if "projectedCoordSystem" not in keys:
+            raise NavsimDataError(f"{self.path}: the meta table has no 'projectedCoordSystem' row")
+        return str(values[keys.index("projectedCoordSystem")])
+
+    def layer(self, name: str) -> Layer:
+        if name not in self._layers:
+            info, fids, wkb, fields = self._read(name)
+            geometry = shapely.from_wkb(wkb) if wkb is not None else np.array([], dtype=object)
+            if info["crs"] is not None and len(geometry):
+                geometry = _reproject(geometry, info["crs"], self.crs)
+            columns = {}
+            for col, dtype, values in zip(info["fields"], info["dtypes"], fields, strict=True):
+                columns[col] = _reference_ids(values) if col.endswith("_fid") and dtype != "object" else values
+            self._layers[name] = Layer(name, np.array([str(int(f)) for f in fids], dtype=object), geometry, columns)
+        return self._layers[name]
+
+
+def _reproject(geometry: np.ndarray, source: str, target: str) -> np.ndarray:
+    from pyproj import CRS, Transformer
+
+    if CRS.from_user_input(source) == CRS.from_user_input(target):
+        return geometry
+    transformer = Transformer.from_crs(source, target, always_xy=True)
+    return shapely.transform(geometry, lambda xy: np.stack(transformer.transform(xy[:, 0], xy[:, 1]), axis=1))
+
+
+@lru_cache(maxsize=8)
+def open_map(maps_root: str, location: str) -> NuPlanMap:
+    return NuPlanMap(Path(maps_root), location)
+
+
+def write_map(maps_root: Path, location: str, version: str, layers: dict[str, dict], projected_crs: str,
+              stored_crs: str = "EPSG:4326") -> Path:
+    """Write ``<maps_root>/<location>/<version>/map.gpkg`` in the nuPlan schema and record the version
+    in ``nuplan-maps-v1.0.json`` (merged with what is there).
+
+    ``layers`` maps a layer name to ``{"fid": ints, "geometry": shapely geometries in projected_crs metres,
+    <column>: values, ...}`` (no ``geometry`` key: an attribute table). Geometries are stored in
+    ``stored_crs`` (the devkit reprojects every layer to the ``meta`` table's ``projectedCoordSystem``).
+    The file is written under a temporary name and renamed.
+    """
+    from pyogrio import raw
+    from pyproj import Transformer
+
+    if location not in MAP_LOCATIONS:
+        raise ValueError(f"location {location!r}: the devkit only opens {', '.join(MAP_LOCATIONS)}")
+    folder = Path(maps_root) / location / version
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / "map.partial.gpkg"
+    tmp.unlink(missing_ok=True)
+    to_stored = Transformer.from_crs(projected_crs, stored_crs, always_xy=True)
+    tables = {"meta": {"key": ["projectedCoordSystem"], "value": [projected_crs]}, **layers}
+    for i, (name, table) in enumerate(tables.items()):
+        table = dict(table)
+        geometry = table.pop("geometry", None)
+        fields, masks = {}, []
+        for key, values in table.items():
+            null = np.array([v is None for v in values])
+            present = [v for v in values if v is not None]
+            if present and all(isinstance(v, str) for v in present):
+                fields[key] = np.array(["" if v is None else v for v in values], dtype=object)
+            else:  # numbers; None is a NULL (nuPlan's nullable integer references)
+                kind = np.int64 if all(isinstance(v, (int, np.integer)) for v in present) else np.float64
+                fields[key] = np.array([0 if v is None else v for v in values], dtype=kind)
+            masks.append(null)
+        wkb, kind = None, None
+        if geometry is not None:
+            moved = shapely.transform(np.asarray(geometry, dtype=object),
+                                      lambda xy: np.stack(to_stored.transform(xy[:, 0], xy[:, 1]), axis=1))
+            wkb = np.array([shapely.to_wkb(g) for g in moved], dtype=object)
+            kind = shapely.get_type_id(moved[0])
+            kind = {0: "Point", 1: "LineString", 3: "Polygon", 6: "MultiPolygon"}[int(kind)]
+        raw.write(str(tmp), wkb, list(fields.values()), list(fields), field_mask=masks if any(m.any() for m in masks)
+                  else None, layer=name, driver="GPKG",
+                  geometry_type=kind, crs=stored_crs if geometry is not None else None, append=i > 0)
+    tmp.replace(folder / "map.gpkg")
+    versions = Path(maps_root) / f"{MAP_VERSION}.json"
+    meta = json.loads(versions.read_text()) if versions.is_file() else {}
+    meta[location] = {"version": version, "layers": meta.get(location, {}).get("layers", {})}
+    versions.write_text(json.dumps(meta, indent=1, sort_keys=True))
+    return folder / "map.gpkg"

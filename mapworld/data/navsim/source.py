@@ -1,0 +1,251 @@
+"""NAVSIM as a :class:`~mapworld.data.datamodule.DataSource`: scene windows of OpenScene logs as contract samples.
+
+``NavsimSource(splits={"train": {"logs": "trainval", "tokens": "navtrain.yaml"}, ...})`` reads
+``$OPENSCENE_DATA_ROOT/navsim_logs/<logs>`` (and ``sensor_blobs/<logs>``), windows each log as
+navsim's ``filter_scenes`` (4 history + 10 future frames, ``frame_interval``, ``has_route``) and
+keeps the tokens of the split's token list, in its order. Samples carry the same keys as the
+embedded world's (docs/contract.md, docs/navsim.md); NAVSIM logs one future per scene, so the
+alternative futures are that future (``K`` = 1).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from torch.utils.data import Dataset
+
+from ..contract import ContractError, Dims, to_torch, validate
+from ..datamodule import DataSource
+from ..profiles import get_profile
+from . import features as F
+from . import maps
+from .logs import (
+    NUM_FUTURE_FRAMES,
+    NUM_HISTORY_FRAMES,
+    DataRoots,
+    NavsimDataError,
+    global_pose,
+    load_log,
+    read_token_list,
+    scene_windows,
+)
+from .scene import agent_tracks, ego_context, map_context
+
+READER_VERSION = 1  # bump when a feature, target or scene array read from NAVSIM changes
+
+
+@dataclass(frozen=True)
+class SplitSpec:
+    """One split: the log folder (``navsim_logs/<logs>``), an optional token list and whether logs carry ``anns``."""
+
+    logs: str
+    tokens: str | None = None
+    annotated: bool = True
+
+    @staticmethod
+    def of(name: str, value) -> SplitSpec:
+        if isinstance(value, SplitSpec):
+            return value
+        if isinstance(value, str):
+            return SplitSpec(logs=value)
+        if not isinstance(value, dict) or "logs" not in value:
+            raise NavsimDataError(f"splits.{name}: expected a log folder name or {{logs: ..., tokens: ...}}, got "
+                                  f"{value!r}")
+        unknown = set(value) - {"logs", "tokens", "annotated"}
+        if unknown:
+            raise NavsimDataError(f"splits.{name}: unknown key {sorted(unknown)[0]!r}")
+        return SplitSpec(str(value["logs"]), value.get("tokens"), bool(value.get("annotated", True)))
+
+
+@dataclass(frozen=True)
+class SceneRef:
+    log: Path
+    current: int
+    token: str
+
+
+class NavsimSource(DataSource):
+    """The NAVSIM data source: splits of OpenScene logs under ``OPENSCENE_DATA_ROOT``."""
+
+    def __init__(self, splits: dict, profile: str = "paper", sensors: bool = True, future_sensors: bool = False,
+                 data_root: str | None = None, maps_root: str | None = None, frame_interval: int = 1,
+                 has_route: bool = True, max_agents: int = 64, future_bev_horizons: tuple[float, ...] = (2.0, 4.0),
+                 drivable_layers: tuple[str, ...] = maps.DRIVABLE_LAYERS, cache: dict[str, str] | None = None):
+        self.splits = {name: SplitSpec.of(name, value) for name, value in dict(splits).items()}
+        self.profile_name, self.profile = profile, get_profile(profile)
+        self.sensors, self.future_sensors = sensors or future_sensors, future_sensors
+        self.roots = DataRoots.resolve(data_root, maps_root)
+        self.frame_interval, self.has_route, self.max_agents = frame_interval, has_route, max_agents
+        self.drivable_layers = tuple(drivable_layers)
+        self.future_bev_horizons = tuple(float(t) for t in future_bev_horizons)
+        bad = [t for t in self.future_bev_horizons if not (0 < t <= 5.0 and (2 * t) % 1 == 0)]
+        if bad:
+            raise NavsimDataError(f"future_bev_horizons: {bad[0]} s is not a frame of the 5 s future (0.5 s steps)")
+        unknown = [n for n in self.drivable_layers if not isinstance(n, str)]
+        if unknown:
+            raise NavsimDataError(f"drivable_layers: {unknown[0]!r} is not a layer name")
+        self.cache = dict(cache or {})
+        self._scenes: dict[str, list[SceneRef]] = {}
+
+    def spec(self, split: str) -> SplitSpec:
+        if split not in self.splits:
+            raise NavsimDataError(f"split {split!r}: not configured (splits: {', '.join(self.splits) or 'none'})")
+        return self.splits[split]
+
+    def scenes(self, split: str) -> list[SceneRef]:
+        """The split's scenes in token-list order (else log-name, then time order)."""
+        if split not in self._scenes:
+            spec = self.spec(split)
+            folder = self.roots.logs(spec.logs)
+            if not folder.is_dir():
+                raise NavsimDataError(f"{folder}: log folder of split {split!r} not found")
+            log_names, tokens = read_token_list(spec.tokens) if spec.tokens else (None, None)
+            paths = sorted(folder.glob("*.pkl"))
+            if log_names is not None:
+                known = {p.stem for p in paths}
+                missing = [n for n in log_names if n not in known]
+                if missing:
+                    raise NavsimDataError(f"{spec.tokens}: log {missing[0]!r} is not in {folder}")
+                wanted = set(log_names)
+                paths = [p for p in paths if p.stem in wanted]
+            found: dict[str, SceneRef] = {}
+            for path in paths:
+                frames = load_log(path, self.roots, annotated=spec.annotated)
+                future = NUM_FUTURE_FRAMES if spec.annotated else 0
+                for _, current in scene_windows(frames, NUM_HISTORY_FRAMES, future, self.frame_interval,
+                                                self.has_route and spec.annotated):
+                    found[str(frames[current]["token"])] = SceneRef(path, current, str(frames[current]["token"]))
+            if tokens is not None:
+                unknown = [t for t in tokens if t not in found]
+                if unknown:
+                    raise NavsimDataError(f"{spec.tokens}: {len(unknown)} token(s) name no scene of {folder} "
+                                          f"(first: {unknown[0]!r})")
+                self._scenes[split] = [found[t] for t in tokens]
+            else:
+                self._scenes[split] = list(found.values())
+        return self._scenes[split]
+
+    def identity(self, split: str) -> str:
+        spec = self.spec(split)
+        payload = json.dumps({"reader": READER_VERSION, "logs": spec.logs, "profile": self.profile_name,
+                              "tokens": [s.token for s in self.scenes(split)], "frame_interval": self.frame_interval,
+                              "has_route": self.has_route, "drivable": self.drivable_layers,
+                              "max_agents": self.max_agents,
+                              "future_bev_horizons": self.future_bev_horizons}, sort_keys=True)
+        return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+    def dims(self) -> Dims:
+        return Dims.of(self.profile, k_gt=1, horizons=len(self.future_bev_horizons), max_agents=self.max_agents)
+
+    def dataset(self, split: str) -> Dataset:
+        if split in self.cache:
+            from ..cache import CachedDataset
+
+            return CachedDataset(self.cache[split], self.cache_spec(split), self.dims())
+        return NavsimDataset(self, split)
+
+    def scoring_dataset(self, split: str) -> Dataset:
+        return NavsimDataset(self, split, sensors=False)
+
+    def expert_trajectories(self, split: str, workers: int = 1) -> np.ndarray:
+        dataset = NavsimDataset(self, split, sensors=False, groups=("targets",))
+        return np.stack([dataset.build(i)["targets"]["trajectory"] for i in range(len(dataset))]) \
+            if len(dataset) else np.zeros((0, 8, 3), np.float32)
+
+    def cache_spec(self, split: str, groups: tuple[str, ...] = ("features", "targets", "meta"), shard_size: int = 256):
+        from ..cache import CacheSpec
+
+        return CacheSpec(identity=self.identity(split), split=split, profile=self.profile_name, sensors=self.sensors,
+                         future_sensors=self.future_sensors, groups=tuple(groups), size=len(self.scenes(split)),
+                         shard_size=shard_size)
+
+
+class NavsimDataset(Dataset):
+    """Samples of one NAVSIM split, built from the logs, sensor blobs and maps, validated against the contract."""
+
+    def __init__(self, source: NavsimSource, split: str, sensors: bool | None = None,
+                 groups: tuple[str, ...] = ("features", "targets", "scene", "meta")):
+        self.source, self.split = source, split
+        self.refs = source.scenes(split)
+        self.spec = source.spec(split)
+        self.sensors = source.sensors if sensors is None else sensors
+        self.future_sensors = self.sensors and source.future_sensors
+        self.evaluation = split != "train"
+        self.groups = groups
+        self._logs: OrderedDict[Path, list[dict]] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self.refs)
+
+    def _frames(self, path: Path) -> list[dict]:
+        if path not in self._logs:
+            self._logs[path] = load_log(path, self.source.roots, annotated=self.spec.annotated)
+            while len(self._logs) > 4:
+                self._logs.popitem(last=False)
+        return self._logs[path]
+
+    def build(self, index: int) -> dict:
+        ref = self.refs[index]
+        frames, h = self._frames(ref.log), ref.current
+        src, profile = self.source, self.source.profile
+        sensor_root = src.roots.sensors(self.spec.logs)
+        earliest = max(h - NUM_HISTORY_FRAMES, 0)  # the frame 0.5 s earlier needs its own 4-frame history
+
+        def hist(k: int) -> np.ndarray:
+            ks = [max(k - NUM_HISTORY_FRAMES + 1 + i, 0) for i in range(NUM_HISTORY_FRAMES)]
+            return F.relative_poses(frames, ks, k)
+
+        features = {"ego_status": F.ego_status(frames[h]), "history": hist(h)}
+        if self.sensors:
+            features["camera"] = F.camera_feature(frames[h], sensor_root, profile)
+            features["lidar"] = F.lidar_feature(frames[h], sensor_root, profile)
+            if self.future_sensors:
+                features["future_camera"] = F.camera_feature(frames[h + 1], sensor_root, profile)
+                features["future_lidar"] = F.lidar_feature(frames[h + 1], sensor_root, profile)
+        sample = {"features": features, "meta": {"token": ref.token, "scenario_type": "unknown", "split": self.split}}
+        if not self.spec.annotated:
+            return sample
+        nuplan_map = maps.open_map(str(src.roots.maps), str(frames[h]["map_location"]))
+        origin = global_pose(frames[h])
+        bev_map = F.bev_map_layers(nuplan_map, origin, profile)
+        trajectory = F.trajectory(frames, h)
+        targets = {"trajectory": trajectory, **F.agent_targets(frames[h]),
+                   "bev_semantic": F.bev_semantic(bev_map, frames[h], profile),
+                   "future_bev_semantic": np.stack([
+                       F.bev_semantic(bev_map, frames[h + int(round(t / 0.5))], profile, origin_frame=frames[h])
+                       for t in src.future_bev_horizons])}
+        sample["targets"] = targets
+        if "scene" in self.groups:
+            scene = {**map_context(nuplan_map, frames, h, src.drivable_layers),
+                     **agent_tracks(frames, h, origin, src.max_agents), **ego_context(frames, h, earliest)}
+            sample["scene"] = scene
+        if self.evaluation:
+            p = max(h - 1, 0)
+            prev_ctx = ego_context(frames, p, max(p - NUM_HISTORY_FRAMES, 0))
+            features["prev"] = {"ego_status": F.ego_status(frames[p]), "history": hist(p),
+                                "pose": F.relative_poses(frames, [p], h)[0], "ego_state": prev_ctx["ego_state"]}
+            if self.sensors:
+                features["prev"]["camera"] = F.camera_feature(frames[p], sensor_root, profile)
+                features["prev"]["lidar"] = F.lidar_feature(frames[p], sensor_root, profile)
+            targets["alt_trajectories"] = trajectory[None]
+            if "scene" in sample:
+                sample["scene"]["alt_futures"] = sample["scene"]["expert_future"][None]
+        return sample
+
+    def __getitem__(self, index: int) -> dict:
+        if not 0 <= index < len(self.refs):
+            raise IndexError(f"index {index} out of range for split {self.split!r} of size {len(self.refs)}")
+        sample = self.build(index)
+        groups = tuple(g for g in self.groups if g in sample)
+        try:
+            validate(sample, self.source.dims(), evaluation=self.evaluation and self.spec.annotated,
+                     sensors=self.sensors, future_sensors=self.future_sensors, groups=groups)
+        except ContractError as err:
+            raise ContractError(f"NAVSIM {self.split}[{index}] ({self.refs[index].token}): {err}") from None
+        return to_torch(sample)
+
