@@ -1,0 +1,191 @@
+"""The NAVSIM reader on a tiny data root in NAVSIM's layout (tests/navsim_fixture.py)."""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import navsim_fixture as nf
+import numpy as np
+import pytest
+import torch
+
+from mapworld.data.navsim import features as F
+from mapworld.data.navsim import maps
+from mapworld.data.navsim.logs import DataRoots, NavsimDataError, load_log, scene_windows
+from mapworld.data.navsim.pcd import PCDError, read_pcd, write_pcd
+from mapworld.data.navsim.source import NavsimSource
+from mapworld.data.profiles import get_profile
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def navsim_root(tmp_path_factory):
+    return nf.build(tmp_path_factory.mktemp("navsim"))
+
+
+def source(root, **kwargs):
+    return NavsimSource({"train": "mini", "val": "mini", "test": "mini"}, profile="tiny", data_root=str(root["data"]),
+                        maps_root=str(root["maps"]), **kwargs)
+
+
+def test_binary_pcd_as_the_devkit_parses_it(tmp_path):
+    cloud = np.arange(18, dtype=np.float32).reshape(6, 3)
+    write_pcd(tmp_path / "a.pcd", cloud)
+    np.testing.assert_array_equal(read_pcd(tmp_path / "a.pcd"), cloud)
+    # the devkit's variant: comment lines, mixed field types, trailing zero bytes after the records
+    records = np.array([(1.5, -2.0, 0.25, 7, 3, 1)], dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f8"),
+                                                          ("intensity", "<u1"), ("ring", "<u2"), ("lidar_info", "<i4")])
+    header = ("# .PCD v0.7\nVERSION 0.7\nFIELDS x y z intensity ring lidar_info\nSIZE 4 4 8 1 2 4\n"
+              "TYPE F F F U U I\nCOUNT 1 1 1 1 1 1\nWIDTH 1\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 1\nDATA binary\n")
+    (tmp_path / "b.pcd").write_bytes(header.encode() + records.tobytes() + b"\0" * 16)
+    np.testing.assert_array_equal(read_pcd(tmp_path / "b.pcd")[:, 0], [1.5, -2.0, 0.25, 7, 3, 1])
+    (tmp_path / "c.pcd").write_bytes(header.replace("DATA binary", "DATA ascii").encode())
+    with pytest.raises(PCDError, match=r"c\.pcd: DATA ascii"):
+        read_pcd(tmp_path / "c.pcd")
+    (tmp_path / "d.pcd").write_bytes(header.encode() + records.tobytes()[:5])
+    with pytest.raises(PCDError, match=r"d\.pcd: 1 points need 23 bytes, the file holds 5"):
+        read_pcd(tmp_path / "d.pcd")
+
+
+def test_lidar_feature_of_a_known_cloud(tmp_path):
+    # paper profile: 4 px / m over +-32 m; cell (i, j) = floor((x + 32) * 4), floor((y + 32) * 4)
+    pts = [(1.0, 2.0, 1.0)] * 2 + [(-5.1, 0.3, 0.5)] * 7 + [(3.0, 3.0, 0.1), (3.0, 3.0, 150.0), (40.0, 0.0, 1.0)]
+    cloud = np.zeros((6, len(pts)), np.float32)
+    cloud[:3] = np.array(pts, np.float32).T
+    write_pcd(tmp_path / "MergedPointCloud" / "t.pcd", cloud)
+    feature = F.lidar_feature({"lidar_path": "MergedPointCloud/t.pcd", "token": "t"}, tmp_path, get_profile("paper"))
+    assert feature.shape == (1, 256, 256)
+    assert feature[0, 132, 136] == pytest.approx(2 / 5)  # two points above 0.2 m
+    assert feature[0, 107, 129] == pytest.approx(1.0)  # seven points, clipped at 5
+    assert feature[0, 140, 140] == 0  # z = 0.1 is below the split, z = 150 above the 100 m cut
+    assert feature.sum() == pytest.approx(2 / 5 + 1.0)  # x = 40 m is outside the grid
+
+
+def test_bev_map_of_the_known_polygons(navsim_root):
+    # ego on lane 100 at x = 10 m heading +x (y = -1.75): lanes 100-102 cover local y -1.75 ... 8.75 for
+    # local x < 50, the walkway 8.75 ... 11.75, centerlines at local y 0, 3.5, 7; the car park is not painted.
+    nuplan_map = maps.NuPlanMap(navsim_root["maps"], nf.LOCATION)
+    pose = np.array([nf.ORIGIN[0] + 10.0, nf.ORIGIN[1] - 1.75, 0.0])
+    bev = F.bev_map_layers(nuplan_map, pose, get_profile("paper"))
+    assert bev.shape == (128, 256)
+
+    def at(x, y):  # NAVSIM's pixel: row x / 0.25, column y / 0.25 + 128
+        return bev[int(x / 0.25), int(y / 0.25 + 128)]
+
+    assert at(10.1, -1.0) == 1 and at(20.0, 5.0) == 1 and at(20.0, 1.5) == 1
+    assert at(10.1, -2.5) == 0  # car park
+    assert at(5.0, 10.0) == 2  # walkway
+    assert at(12.0, 0.0) == 3 and at(12.0, 3.5) == 3 and at(12.0, 7.0) == 3  # baseline paths, 2 px
+    assert at(12.0, -12.0) == 0
+
+
+def test_samples_follow_the_contract_and_the_logs(navsim_root):
+    src = source(navsim_root)
+    # two logs of 16 frames, windows of 4 + 10 frames every frame (navtrain / navtest's frame_interval 1)
+    assert len(src.scenes("val")) == 6
+    sample = src.dataset("val")[0]  # validated against the contract (K = 1: the logged future)
+    traj = sample["targets"]["trajectory"].numpy()
+    # log 0 drives at 6 m/s along +x, heading 0.02 sin(0.3 t): x advances 3 m a frame
+    np.testing.assert_allclose(np.hypot(*np.diff(np.vstack([[0, 0], traj[:, :2]]), axis=0).T), 3.0, atol=0.01)
+    assert torch.equal(sample["targets"]["alt_trajectories"][0], sample["targets"]["trajectory"])
+    scene = sample["scene"]
+    # the route follows lane 100's baseline, then connector 200 and lane 103 (y = -1.75 in UTM)
+    route = scene["route"][scene["route_valid"]].numpy()
+    yaw = 0.02 * np.sin(0.3 * 1.5)  # the ego's heading at the current frame (t = 1.5 s)
+    lateral = np.sin(yaw) * route[:, 0] + np.cos(yaw) * route[:, 1]  # global y relative to the ego's lane
+    assert route[:, 0].max() > 150 and np.abs(lateral).max() < 0.01
+    # connector 200 is on the route and red until frame 9: light 1 red for (9 - 3) frames = 3 s
+    assert scene["light_red"][0].sum() == 30 and scene["light_red"][1:].sum() == 0
+    # the lead car (x = 25 + 8 t) is 26 m ahead of the ego (x = 2 + 6 t) at t = 1.5 s; in the t = 0 frame it
+    # moves 8 m/s: 30 m at +0.5 s, 31.6 m at +0.7 s (interpolated between frames)
+    boxes, valid = scene["agent_boxes"].numpy(), scene["agent_valid"].numpy()
+    lead = int(np.argmin(np.where(valid[0], np.abs(boxes[0, :, 0] - 26.0), 1e3)))
+    assert scene["agent_class"][lead] == 1 and scene["agent_moving"][0, lead]
+    np.testing.assert_allclose(boxes[[0, 5, 7], lead, 0], [26.0, 30.0, 31.6], atol=0.05)
+    np.testing.assert_allclose(boxes[0, lead, 3:], [4.5, 1.9], atol=1e-5)
+    # the parked car appears at frame 6 (1.5 s after the current frame 3): valid from step 15
+    late = [j for j in range(64) if scene["agent_valid"][:, j].any() and not scene["agent_valid"][0, j]]
+    assert len(late) == 1 and int(scene["agent_valid"][:, late[0]].float().argmax()) == 15
+    assert scene["speed_limit"].item() == pytest.approx(13.4)
+    assert scene["ego_state"][3] == pytest.approx(6.0)
+
+
+def test_the_logged_expert_scores_as_a_compliant_driver(navsim_root):
+    from mapworld.data.contract import collate
+    from mapworld.metrics.scorer import score_plans
+
+    ds = source(navsim_root).dataset("test")
+    batch = collate([ds[i] for i in range(len(ds))])
+    scores = score_plans(batch["targets"]["trajectory"], batch["scene"], human_penalty_filter=False)
+    for key in ("v1_nc", "v1_dac", "v2_tlc", "v2_ddc", "v2_lk"):
+        assert torch.all(scores[key] == 1.0), key
+
+
+def test_bad_data_roots_are_named(navsim_root, tmp_path, monkeypatch):
+    monkeypatch.delenv("OPENSCENE_DATA_ROOT", raising=False)
+    with pytest.raises(NavsimDataError, match="OPENSCENE_DATA_ROOT is not set"):
+        DataRoots.resolve(None, str(navsim_root["maps"]))
+    roots = DataRoots.resolve(str(navsim_root["data"]), str(navsim_root["maps"]))
+    log = sorted(roots.logs("mini").glob("*.pkl"))[0]
+    frames = pickle.loads(log.read_bytes())
+    # a frame dict without a key: the key and the log are named
+    broken = tmp_path / "data" / "navsim_logs" / "mini"
+    broken.mkdir(parents=True)
+    del frames[5]["ego_dynamic_state"]
+    (broken / log.name).write_bytes(pickle.dumps(frames))
+    bad_roots = DataRoots(tmp_path / "data", roots.maps)
+    with pytest.raises(NavsimDataError, match=rf"{log.name} frame 5 .*lacks 'ego_dynamic_state'"):
+        load_log(broken / log.name, bad_roots)
+    with pytest.raises(NavsimDataError, match="outside OPENSCENE_DATA_ROOT"):
+        load_log(broken / log.name, roots)  # pickles load only from the configured root
+    with pytest.raises(NavsimDataError, match="not a nuPlan map location"):
+        maps.NuPlanMap(roots.maps, "us-ca-nowhere")
+    tokens = tmp_path / "tokens.txt"
+    tokens.write_text("deadbeefdeadbeef\n")
+    src = NavsimSource({"test": {"logs": "mini", "tokens": str(tokens)}}, data_root=str(roots.data),
+                       maps_root=str(roots.maps))
+    with pytest.raises(NavsimDataError, match="tokens.txt: 1 token.*'deadbeefdeadbeef'"):
+        src.scenes("test")
+
+
+def test_a_missing_sensor_file_names_file_and_token(navsim_root, tmp_path):
+    import shutil
+
+    data = tmp_path / "data"
+    shutil.copytree(navsim_root["data"], data)
+    src = NavsimSource({"test": "mini"}, profile="tiny", data_root=str(data), maps_root=str(navsim_root["maps"]))
+    ref = src.scenes("test")[0]
+    frame = load_log(ref.log, src.roots)[ref.current]
+    (src.roots.sensors("mini") / frame["cams"]["CAM_F0"]["data_path"]).unlink()
+    with pytest.raises(NavsimDataError, match=rf"CAM_F0/{ref.token}\.jpg: camera image missing.*token {ref.token}"):
+        src.dataset("test")[0]
+
+
+def test_scene_windows_follow_navsims_filter():
+    frames = [{"token": str(i), "roadblock_ids": [] if i == 5 else ["1"]} for i in range(30)]
+    assert scene_windows(frames) == [(0, 3), (14, 17)]  # non-overlapping windows of 14, the tail dropped
+    windows = scene_windows(frames, frame_interval=1)
+    assert len(windows) == 30 - 14 + 1 - 1 and (2, 5) not in windows  # frame 5 has no route
+
+
+def test_fit_and_test_run_on_navsim_data(navsim_root, tmp_path):
+    from mapworld.cli import main
+
+    data = ["--data.init_args.source.class_path=mapworld.data.navsim.source.NavsimSource",
+            "--data.init_args.source.init_args.profile=tiny",
+            f"--data.init_args.source.init_args.data_root={navsim_root['data']}",
+            f"--data.init_args.source.init_args.maps_root={navsim_root['maps']}",
+            "--data.init_args.source.init_args.splits={train: mini, val: mini, test: mini}",
+            "--data.init_args.batch_size=3", "--data.init_args.num_workers=0",
+            f"--trainer.logger.init_args.save_dir={tmp_path}", "--trainer.enable_progress_bar=false"]
+    main(["fit", "--config", str(ROOT / "zoo" / "ego_mlp.yaml"), *data, "--trainer.max_epochs=1"])
+    ckpt = next(tmp_path.rglob("last.ckpt"))
+    main(["test", "--config", str(ROOT / "zoo" / "ego_mlp.yaml"), *data, f"--ckpt_path={ckpt}"])
+    import csv
+
+    rows = list(csv.DictReader(next(tmp_path.rglob("test_scores/per_scene.csv")).open()))
+    src = source(navsim_root)
+    assert [r["token"] for r in rows] == [s.token for s in src.scenes("test")]  # every scene scored, once
+    assert all(0.0 <= float(r["pdms"]) <= 1.0 for r in rows)
