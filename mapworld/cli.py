@@ -83,14 +83,21 @@ def _data(args: argparse.Namespace) -> None:
     from .data.cache import verify_cache, write_cache
 
     if args.action == "cache":
-        source = _world_source(args)
+        if args.config:
+            source = data_from_configs(args.config).source  # e.g. configs/navsim.yaml: --split navtrain
+        else:
+            if args.split not in ("train", "val", "test", "ood"):
+                raise ValueError(f"--split {args.split!r}: the embedded world's splits are train, val, test, ood "
+                                 "(other split names come from a data config: --config)")
+            source = _world_source(args)
         groups = tuple(g.strip() for g in args.groups.split(",") if g.strip())
         unknown = sorted(set(groups) - {"features", "targets", "scene", "meta"})
         if unknown:
             raise ValueError(f"--groups: unknown group {unknown[0]!r}; choose from features, targets, scene, meta")
         spec = source.cache_spec(args.split, groups=groups + (() if "meta" in groups else ("meta",)),
                                  shard_size=args.shard_size)
-        index = write_cache(source.generator, spec, args.to, workers=args.workers, progress=not args.quiet)
+        sampler = getattr(source, "generator", source)  # the world's generator, or the source itself (NAVSIM)
+        index = write_cache(sampler, spec, args.to, workers=args.workers, progress=not args.quiet)
         print(json.dumps({"index": str(index), **verify_cache(args.to)}))
     else:
         print(json.dumps(verify_cache(args.dir)))
@@ -121,11 +128,14 @@ def data_from_configs(paths: list[str]):
     from omegaconf import OmegaConf
 
     sections = [OmegaConf.load(p).get("data") for p in paths]
-    default = {"class_path": "mapworld.data.datamodule.DrivingDataModule"}  # what the CLI builds without one
-    merged = OmegaConf.to_container(OmegaConf.merge(default, *[d for d in sections if d is not None]))
     parser = ArgumentParser(exit_on_error=False)
     parser.add_subclass_arguments(LightningDataModule, "data", required=True)
-    config = parser.parse_object({"data": merged})
+    # layered one by one as the CLI layers --config files (a later class_path keeps only the
+    # earlier init_args the new class accepts)
+    config = parser.parse_object({"data": {"class_path": "mapworld.data.datamodule.DrivingDataModule"}})
+    for section in sections:
+        if section is not None:
+            config = parser.parse_object({"data": OmegaConf.to_container(section)}, config)
     instantiate = getattr(parser, "instantiate", None) or parser.instantiate_classes  # renamed in 4.49
     return instantiate(config).data
 
@@ -147,8 +157,8 @@ def _anchors(args: argparse.Namespace) -> None:
 
     if not args.data:
         raise ValueError("--data: give the config(s) of the run whose training split is clustered")
-    source = data_from_configs(args.data).source
-    split = args.split
+    datamodule = data_from_configs(args.data)
+    source, split = datamodule.source, args.split or datamodule.splits["train"]
     identity = source.identity(split)
     target = args.out or anchor_path(identity, args.k, args.dims, args.root)
     if args.if_missing and _loads(load_anchors, target, identity, args.k, args.dims):
@@ -181,7 +191,9 @@ def _anchor_scores(args: argparse.Namespace) -> None:
 
     if not args.data:
         raise ValueError("--data: give the config(s) of the run whose training split is scored")
-    source = data_from_configs(args.data).source
+    datamodule = data_from_configs(args.data)
+    source = datamodule.source
+    args.split = args.split or datamodule.splits["train"]
     identity = source.identity(args.split)
     anchors = load_anchors(args.anchors or anchor_path(identity, args.k, "xyh", args.root), identity, args.k, "xyh")
     digest = anchors_digest(anchors)
@@ -221,7 +233,7 @@ def _leaderboard(args: argparse.Namespace) -> None:
 def _split_file_arguments(p: argparse.ArgumentParser) -> None:
     """The options of the commands that write a file per training split into the data cache."""
     p.add_argument("--data", action="append", metavar="CONFIG", help="the run's config(s), as given to fit")
-    p.add_argument("--split", default="train", choices=["train", "val", "test", "ood"])
+    p.add_argument("--split", default=None, help="a split of the data source (default: the run's training split)")
     p.add_argument("--root", default=None, help="data cache directory (default $MAPWORLD_CACHE or ~/.cache/mapworld)")
     p.add_argument("--out", default=None, help="write here instead of the cache directory")
     p.add_argument("--workers", type=int, default=2)
@@ -270,8 +282,11 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("data", help="feature caches: build and verify")
     dsub = d.add_subparsers(dest="action", required=True)
     c = dsub.add_parser("cache", help="write a split as checksummed shards (resumable)")
-    c.add_argument("--split", required=True, choices=["train", "val", "test", "ood"])
+    c.add_argument("--split", required=True, help="train / val / test / ood, or a split of --config's source")
     c.add_argument("--to", required=True, metavar="DIR")
+    c.add_argument("--config", action="append", default=None, metavar="CFG",
+                   help="data config(s) whose source to cache (e.g. configs/navsim.yaml); "
+                        "without one: the embedded world built from the options below")
     c.add_argument("--profile", default="default")
     c.add_argument("--sensors", action=argparse.BooleanOptionalAction, default=True)
     c.add_argument("--future-sensors", action="store_true")
@@ -375,12 +390,24 @@ def lightning_cli(args: list[str], run: bool = True):
     class ZooCLI(LightningCLI):
         def add_arguments_to_parser(self, parser) -> None:
             parser.set_defaults({"data": {"class_path": "mapworld.data.datamodule.DrivingDataModule"}})
+            parser.add_argument("--recipe", choices=["zoo", "published"], default="zoo",
+                                help="zoo: the config's own schedule; published: the model's paper recipe "
+                                     "(optimiser, epochs, backbones, batch from the devices; mapworld.models.recipes)")
 
         def before_instantiate_classes(self) -> None:
+            from .models.recipes import RecipeError, apply_published
+
             config = self.config[self.subcommand] if self.subcommand else self.config
             problem = resolve_model_from_data(config)
             if problem:
                 self.parser.error(problem)
+            if config.get("recipe") == "published":
+                try:
+                    summary = apply_published(config)
+                except RecipeError as err:
+                    self.parser.error(str(err))
+                print(summary or f"recipe: published: {config.get('model.class_path')} has no published recipe; "
+                      "the config's settings stay")
 
         def before_fit(self) -> None:
             if not getattr(self.model, "trainable", True):

@@ -189,3 +189,35 @@ def test_fit_and_test_run_on_navsim_data(navsim_root, tmp_path):
     src = source(navsim_root)
     assert [r["token"] for r in rows] == [s.token for s in src.scenes("test")]  # every scene scored, once
     assert all(0.0 <= float(r["pdms"]) <= 1.0 for r in rows)
+
+
+def test_the_shipped_navsim_config_trains_with_the_published_recipe(navsim_root, tmp_path, monkeypatch, capsys):
+    """configs/navsim.yaml over zoo entries, on the fixture: token lists in navsim's scene-filter layout
+    under NAVSIM_DEVKIT_ROOT, data roots from the environment; the recipe sets the published values."""
+    from mapworld.cli import lightning_cli, main
+    from mapworld.data.navsim.source import SCENE_FILTERS
+
+    filters = tmp_path / "navsim_clone" / SCENE_FILTERS
+    filters.mkdir(parents=True)
+    tokens = [s.token for s in source(navsim_root).scenes("test")]
+    (filters / "navtrain.yaml").write_text("num_history_frames: 4\ntokens:\n" + "".join(f"  - '{t}'\n" for t in tokens[:4]))
+    (filters / "navtest.yaml").write_text("tokens:\n" + "".join(f"  - '{t}'\n" for t in tokens[4:]))
+    monkeypatch.setenv("NAVSIM_DEVKIT_ROOT", str(tmp_path / "navsim_clone"))
+    monkeypatch.setenv("OPENSCENE_DATA_ROOT", str(navsim_root["data"]))
+    monkeypatch.setenv("NUPLAN_MAPS_ROOT", str(navsim_root["maps"]))
+    here = ["--data.init_args.source.init_args.profile=tiny", "--data.init_args.num_workers=0",
+            "--data.init_args.source.init_args.splits={navtrain: {logs: mini, tokens: navtrain}, "
+            "navtest: {logs: mini, tokens: navtest}}",
+            "--trainer.accelerator=cpu", "--trainer.devices=1", "--trainer.precision=32-true",
+            f"--trainer.logger.init_args.save_dir={tmp_path}", "--trainer.enable_progress_bar=false"]
+    configs = ["--config", str(ROOT / "zoo" / "transfuser.yaml"), "--config", str(ROOT / "configs" / "navsim.yaml")]
+    cli = lightning_cli([*configs, *here], run=False)
+    assert "recipe: published" in capsys.readouterr().out
+    assert (cli.model.lr, cli.model.lr_schedule, cli.trainer.max_epochs, cli.datamodule.batch_size) == \
+        (1e-4, "constant", 100, 64)
+    assert cli.model.hparams.image_backbone == "resnet34" and cli.model.hparams.profile == "tiny"
+    assert len(cli.datamodule.dataset("train")) == 4 and len(cli.datamodule.dataset("test")) == 2
+    main(["fit", *configs, *here, "--trainer.max_steps=1", "--trainer.limit_val_batches=1"])
+    main(["test", *configs, *here, f"--ckpt_path={next(tmp_path.rglob('last.ckpt'))}"])
+    rows = next(tmp_path.rglob("test_scores/per_scene.csv")).read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == tokens[4:]

@@ -14,7 +14,8 @@ ROOT = pathlib.Path(__file__).parents[1]
 ZOO = sorted((ROOT / "zoo").glob("*.yaml"))
 TINY = str(ROOT / "configs" / "data" / "world_tiny.yaml")
 OVERLAYS = sorted(p for p in (ROOT / "configs").rglob("*.yaml")
-                  if "entries:" not in p.read_text())  # leaderboard configs list runs, they are not Lightning configs
+                  if "entries:" not in p.read_text()  # leaderboard configs list runs, they are not Lightning configs
+                  and "NavsimSource" not in p.read_text())  # NAVSIM data: tests/test_navsim.py runs it on its fixture
 # a CPU test machine runs GPU recipes on the CPU in full precision
 ON_THIS_MACHINE = ("--trainer.accelerator=cpu", "--trainer.devices=1", "--trainer.strategy=auto",
                    "--trainer.precision=32-true")

@@ -13,6 +13,12 @@ equals the on-the-fly one bit for bit; encoding refuses any value it could not r
 shard is built in a temporary directory and renamed into place, so an interrupted run leaves
 no half-written shard and a rerun resumes with the missing ones. Checksums are verified when a
 shard is first opened by a reader and by ``mapworld data verify DIR``, not on every read.
+
+The writer takes any *sampler* with ``sample(split, i)`` (a contract sample, numpy) and
+``token(split, i)``: the embedded world or a NAVSIM source. A sample that fails (a missing
+sensor file, say) keeps its shard from being written; every other sample is still tried, the
+failed tokens and their errors go to ``DIR/failed.json``, the complete shards stay, and the
+index is written only once every shard exists (a rerun after fixing the data finishes it).
 """
 
 from __future__ import annotations
@@ -50,6 +56,7 @@ class CacheSpec:
     groups: tuple[str, ...]
     size: int
     shard_size: int
+    evaluation: bool | None = None  # samples carry the eval-only keys; None: every split but "train"
 
     def rebuild_hint(self, directory) -> str:
         flags = (" --sensors" if self.sensors else "") + (" --future-sensors" if self.future_sensors else "")
@@ -124,20 +131,27 @@ def _shard_name(i: int) -> str:
 # -- writing ---------------------------------------------------------------------------------
 
 def _build_shard(job) -> dict:
-    world, split, directory, shard, first, count, groups = job
+    """The shard's manifest, or ``{"shard": s, "failed": [{index, token, error}, ...]}`` if a sample failed."""
+    sampler, split, directory, shard, first, count, groups = job
     final = Path(directory) / "shards" / _shard_name(shard)
     if (final / "manifest.json").exists():
         return json.loads((final / "manifest.json").read_text())
-    tmp = Path(directory) / "shards" / f"{_shard_name(shard)}.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
     arrays: dict[str, list] = {}
-    meta = []
+    meta, failed = [], []
     for i in range(first, first + count):
-        sample = world.sample(split, i)
+        try:
+            sample = sampler.sample(split, i)
+        except Exception as err:  # noqa: BLE001 - reported with its token; the other samples go on
+            failed.append({"index": i, "token": sampler.token(split, i), "error": f"{type(err).__name__}: {err}"})
+            continue
         meta.append(sample["meta"])
         for key, value in _flatten({g: sample[g] for g in groups if g != "meta"}).items():
             arrays.setdefault(key, []).append(encode(key, value))
+    if failed:
+        return {"shard": shard, "failed": failed}
+    tmp = Path(directory) / "shards" / f"{_shard_name(shard)}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
     files = {}
     for key, values in arrays.items():
         path = tmp / f"{key}.npy"
@@ -149,22 +163,25 @@ def _build_shard(job) -> dict:
     return manifest
 
 
-_WORKER_WORLD = {}
+_WORKER_SAMPLER = {}
 
 
-def _init_worker(world) -> None:
+def _init_worker(sampler) -> None:
     import torch
 
     torch.set_num_threads(1)
-    _WORKER_WORLD["world"] = world
+    _WORKER_SAMPLER["sampler"] = sampler
 
 
 def _build_in_worker(job) -> dict:
-    return _build_shard((_WORKER_WORLD["world"], *job))
+    return _build_shard((_WORKER_SAMPLER["sampler"], *job))
 
 
-def write_cache(world, spec: CacheSpec, directory, workers: int = 2, progress: bool = True) -> Path:
-    """Write (or resume writing) ``spec.split`` of ``world`` to ``directory``; returns the index path."""
+def write_cache(sampler, spec: CacheSpec, directory, workers: int = 2, progress: bool = True) -> Path:
+    """Write (or resume writing) ``spec.split`` of ``sampler`` to ``directory``; returns the index path.
+
+    Raises :class:`CacheError` after the other shards are written if any sample failed (see the
+    module docstring: ``DIR/failed.json``)."""
     directory = Path(directory)
     (directory / "shards").mkdir(parents=True, exist_ok=True)
     index_path = directory / "index.json"
@@ -180,23 +197,37 @@ def write_cache(world, spec: CacheSpec, directory, workers: int = 2, progress: b
     manifests = []
     bar = _Bar(len(jobs), f"caching {spec.split}", progress)
     if workers > 1 and len(jobs) > 1:
-        with mp.get_context("fork").Pool(workers, initializer=_init_worker, initargs=(world,)) as pool:
+        with mp.get_context("fork").Pool(workers, initializer=_init_worker, initargs=(sampler,)) as pool:
             for m in pool.imap_unordered(_build_in_worker, jobs):
                 manifests.append(m)
                 bar.advance()
     else:
         for job in jobs:
-            manifests.append(_build_shard((world, *job)))
+            manifests.append(_build_shard((sampler, *job)))
             bar.advance()
     bar.close()
     manifests.sort(key=lambda m: m["shard"])
+    report = directory / "failed.json"
+    failed = [f for m in manifests for f in m.get("failed", ())]
+    if failed:
+        _atomic_json(report, {"split": spec.split, "failed": failed,
+                              "incomplete_shards": [_shard_name(m["shard"]) for m in manifests if "failed" in m]})
+        raise CacheError(f"cache {directory}: {len(failed)} sample(s) failed (first: {failed[0]['token']}: "
+                         f"{failed[0]['error']}); all are listed in {report}. The other "
+                         f"{sum('failed' not in m for m in manifests)} shard(s) are written; fix the data and rerun "
+                         "to finish the cache")
+    report.unlink(missing_ok=True)
     index = {"format": FORMAT, "spec": _spec_dict(spec),
              "shards": [{"name": _shard_name(m["shard"]), "first": m["first"], "count": m["count"],
                          "files": m["files"]} for m in manifests]}
-    tmp = directory / f"index.json.tmp-{os.getpid()}"
-    tmp.write_text(json.dumps(index, indent=1))
-    os.replace(tmp, index_path)
+    _atomic_json(index_path, index)
     return index_path
+
+
+def _atomic_json(path: Path, payload: dict) -> None:
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(payload, indent=1))
+    os.replace(tmp, path)
 
 
 class _Bar:
@@ -323,7 +354,8 @@ class CachedDataset(Dataset):
         for group in ("features", "targets", "scene"):
             sample.setdefault(group, {})
         try:
-            validate(sample, self.dims, evaluation=self.spec.split != "train", sensors=self.spec.sensors,
+            evaluation = self.spec.split != "train" if self.spec.evaluation is None else self.spec.evaluation
+            validate(sample, self.dims, evaluation=evaluation, sensors=self.spec.sensors,
                      future_sensors=self.spec.future_sensors, groups=self.spec.groups)
         except ContractError as err:
             raise ContractError(f"cache {self.directory} sample {index}: {err}") from None

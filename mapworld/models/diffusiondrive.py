@@ -43,6 +43,7 @@ from .anchors import AnchorSet
 from .losses import closest_mode, multimodal_trajectory_loss
 from .mode_decoder import BEV_RANGE, ModeDecoderLayer, ModeRefinement, PlanningBEV
 from .planner import PlannerOutput
+from .recipes import Recipe
 from .registry import register_model
 from .transfuser import NUM_POSES, TransFuser
 
@@ -127,6 +128,9 @@ class DiffusionDecoderLayer(nn.Module):
 class DiffusionDrive(TransFuser):
     """DiffusionDrive (module docstring). ``anchors``: an anchor file; null takes the file
     ``mapworld anchors --k <num_modes> --dims xy`` wrote for the run's training split."""
+    published_recipe = Recipe("hustvl/DiffusionDrive get_coslr_optimizers: AdamW 6e-4, wd 1e-4, WarmupCosLR 3 -> 100 "
+                              "epochs; batch 64 per GPU (default_training.yaml)", lr=6e-4, weight_decay=1e-4,
+                              lr_schedule="cosine", epochs=100, batch_per_device=64, warmup_epochs=3)
 
     uses_anchors = True
 

@@ -12,6 +12,7 @@ import torch
 from torch import nn
 
 from .planner import PlannerModule, PlannerOutput
+from .recipes import Recipe
 from .registry import register_model
 
 NUM_POSES = 8
@@ -19,6 +20,9 @@ NUM_POSES = 8
 
 @register_model("ego_mlp")
 class EgoStatusMLP(PlannerModule):
+    published_recipe = Recipe("navsim@0a380a9 ego_status_mlp_agent.yaml (Adam 1e-4) and default_training.yaml "
+                              "(batch 64 per GPU, 100 epochs)", lr=1e-4, weight_decay=0.0, lr_schedule="constant",
+                              epochs=100, batch_per_device=64, backbone=None)
     inputs = ("features.ego_status",)
     targets = ("targets.trajectory",)
 

@@ -33,6 +33,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .planner import PlannerOutput
+from .recipes import Recipe
 from .registry import register_model
 from .transfuser import NUM_POSES, TransFuser
 
@@ -58,6 +59,11 @@ class LatentWorldModel(nn.Module):
 @register_model("law")
 class LAW(TransFuser):
     """LAW (module docstring)."""
+    # LAW's NAVSIM recipe is not public: LAW's optimiser (AdamW, wd 0.01, cosine after warm-up;
+    # projects/configs/law/default.py) at NAVSIM's length and batch, with TransFuser's lr for batch 64
+    published_recipe = Recipe("LAW projects/configs/law/default.py optimiser; navsim default_training.yaml length "
+                              "and batch (no public NAVSIM recipe)", lr=1e-4, weight_decay=0.01, lr_schedule="cosine",
+                              epochs=100, batch_per_device=64, warmup_epochs=1)
 
     targets = ("targets.trajectory", "features.future_camera")
 

@@ -68,6 +68,7 @@ from ..data.world.config import WorldConfig
 from .losses import CONFIDENCE_LOSSES, closest_mode, multimodal_trajectory_loss, path_integral_loss
 from .mode_decoder import BEV_RANGE, ModeDecoderLayer, ModeRefinement, PlanningBEV
 from .planner import PlannerOutput
+from .recipes import Recipe
 from .registry import register_model
 from .transfuser import NUM_POSES, TransFuser
 
@@ -186,6 +187,9 @@ class PathIntegralWorldModel(nn.Module):
 class MAPWorld(TransFuser):
     """MAP-World (see the module docstring). Defaults are the paper's final model: K = 10 modes,
     3 trajectory-decoder layers, world model predicting 4 s ahead, noise factor 1, AdamW 6e-4."""
+    published_recipe = Recipe("map_world.tex Implementation Details (AdamW 6e-4, total batch 256 on 2 x A100, 100 "
+                              "epochs); weight decay 1e-4 and warm-up cosine are DiffusionDrive's", lr=6e-4,
+                              weight_decay=1e-4, lr_schedule="cosine", epochs=100, global_batch=256, warmup_epochs=3)
 
     def __init__(self, num_modes: int = 10, trajectory_decoder_layers: int = 3, noise_scale: float = 1.0,
                  noise_dim: int = 64, noise_seed: int = 0, resample_noise: bool = False,

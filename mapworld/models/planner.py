@@ -17,7 +17,9 @@ Learned planners implement :meth:`PlannerModule.loss`; planners with nothing to 
 Optimiser recipe (shared, so every planner's YAML sets it the same way): Adam (AdamW when
 ``weight_decay`` > 0) at ``lr``; ``lr_schedule`` ``constant`` (NAVSIM's recipe) or ``cosine``
 (decay to 0 over the run's optimiser steps, ``trainer.estimated_stepping_batches``), both after
-``warmup_steps`` of linear warm-up, stepped every batch. LightningCLI's own ``optimizer:`` /
+``warmup_steps`` (plus ``warmup_epochs`` epochs) of linear warm-up, stepped every batch;
+``schedule_epochs`` sets the cosine's horizon in epochs when it differs from the run's length
+(WoTE's schedule spans 100 epochs of a 30-epoch run). LightningCLI's own ``optimizer:`` /
 ``lr_scheduler:`` config keys replace this recipe entirely when given.
 """
 
@@ -58,11 +60,15 @@ class PlannerModule(L.LightningModule):
     targets: tuple[str, ...] = ()  # contract keys loss() reads, checked before every training step
 
     def __init__(self, human_penalty_filter: bool = True, max_scored_modes: int = 6, bev_images: int = 4,
-                 lr: float = 1e-4, weight_decay: float = 0.0, lr_schedule: str = "constant", warmup_steps: int = 0):
+                 lr: float = 1e-4, weight_decay: float = 0.0, lr_schedule: str = "constant", warmup_steps: int = 0,
+                 warmup_epochs: float = 0.0, schedule_epochs: float | None = None):
         super().__init__()
         if lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule: unknown schedule {lr_schedule!r}; choose from {', '.join(LR_SCHEDULES)}")
+        if warmup_epochs < 0 or (schedule_epochs is not None and schedule_epochs <= 0):
+            raise ValueError(f"warmup_epochs={warmup_epochs}, schedule_epochs={schedule_epochs}: expected >= 0 and > 0")
         self.lr, self.weight_decay, self.lr_schedule, self.warmup_steps = lr, weight_decay, lr_schedule, warmup_steps
+        self.warmup_epochs, self.schedule_epochs = warmup_epochs, schedule_epochs
         self.bev_images = bev_images
         self.metrics = torch.nn.ModuleDict({stage: MetricSuite(human_penalty_filter, max_scored_modes)
                                             for stage in ("val", "test")})
@@ -103,11 +109,13 @@ class PlannerModule(L.LightningModule):
         """The shared recipe (see the module docstring)."""
         cls = torch.optim.AdamW if self.weight_decay > 0 else torch.optim.Adam
         optimizer = cls(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
-        if self.lr_schedule == "constant" and self.warmup_steps == 0:
+        if self.lr_schedule == "constant" and self.warmup_steps == 0 and self.warmup_epochs == 0:
             return optimizer
         total = int(self.trainer.estimated_stepping_batches)
-        factor = functools.partial(lr_factor, total_steps=total, warmup_steps=self.warmup_steps,
-                                   schedule=self.lr_schedule)
+        per_epoch = total / max(self.trainer.max_epochs or 1, 1) if self.trainer.max_epochs not in (None, -1) else total
+        warmup = self.warmup_steps + int(round(self.warmup_epochs * per_epoch))
+        horizon = int(round(self.schedule_epochs * per_epoch)) if self.schedule_epochs is not None else total
+        factor = functools.partial(lr_factor, total_steps=horizon, warmup_steps=warmup, schedule=self.lr_schedule)
         scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
 

@@ -34,6 +34,7 @@ from .heads import AgentHead, BEVSemanticHead, TrajectoryHead
 from .losses import agent_detection_loss, in_camera_cone
 from .perception import StateTokens, TransfuserBackbone
 from .planner import PlannerModule, PlannerOutput
+from .recipes import Recipe
 from .registry import register_model
 
 NUM_POSES = 8
@@ -52,6 +53,9 @@ class Perception(NamedTuple):
 
 @register_model("transfuser")
 class TransFuser(PlannerModule):
+    published_recipe = Recipe("navsim@0a380a9 transfuser_agent.yaml (Adam 1e-4, no scheduler) and "
+                              "training/default_training.yaml (batch 64 per GPU, 100 epochs)",
+                              lr=1e-4, weight_decay=0.0, lr_schedule="constant", epochs=100, batch_per_device=64)
     latent = False
     targets = ("targets.trajectory", "targets.agent_states", "targets.agent_labels", "targets.bev_semantic")
 

@@ -57,6 +57,7 @@ from .anchors import AnchorSet, SimRewardTable
 from .heads import BEVSemanticHead, bound_heading
 from .losses import soft_cross_entropy, softmax_focal_loss
 from .planner import PlannerOutput
+from .recipes import Recipe
 from .registry import register_model
 from .transfuser import BEV_CLASSES, NUM_POSES, TransFuser
 
@@ -163,6 +164,10 @@ class WoTE(TransFuser):
     """WoTE (module docstring). ``anchors``: an anchor file (null: the one ``mapworld anchors --k
     <num_anchors> --dims xyh`` wrote for the training split); ``sim_rewards``: the file of the
     anchors' simulation sub-scores (null: the one ``mapworld anchor-scores`` wrote for them)."""
+    published_recipe = Recipe("liyingyanUCAS/WoTE configs/default.py (AdamW 1e-4, wd 1e-4, WarmupCosLR 3 -> 100 "
+                              "epochs) and run_wote.sh (batch 16 per GPU, 30 epochs)", lr=1e-4, weight_decay=1e-4,
+                              lr_schedule="cosine", epochs=30, batch_per_device=16, warmup_epochs=3,
+                              schedule_epochs=100)
 
     targets = ("targets.trajectory", "targets.bev_semantic", "targets.future_bev_semantic")
 

@@ -46,6 +46,7 @@ class SplitSpec:
     logs: str
     tokens: str | None = None
     annotated: bool = True
+    evaluation: bool | None = None  # carries the eval-only keys; default: the split's name lacks "train"
 
     @staticmethod
     def of(name: str, value) -> SplitSpec:
@@ -56,10 +57,29 @@ class SplitSpec:
         if not isinstance(value, dict) or "logs" not in value:
             raise NavsimDataError(f"splits.{name}: expected a log folder name or {{logs: ..., tokens: ...}}, got "
                                   f"{value!r}")
-        unknown = set(value) - {"logs", "tokens", "annotated"}
+        unknown = set(value) - {"logs", "tokens", "annotated", "evaluation"}
         if unknown:
             raise NavsimDataError(f"splits.{name}: unknown key {sorted(unknown)[0]!r}")
-        return SplitSpec(str(value["logs"]), value.get("tokens"), bool(value.get("annotated", True)))
+        return SplitSpec(str(value["logs"]), value.get("tokens"), bool(value.get("annotated", True)),
+                         value.get("evaluation"))
+
+
+SCENE_FILTERS = "navsim/planning/script/config/common/train_test_split/scene_filter"  # in the navsim repository
+DEVKIT_ROOT_ENV = "NAVSIM_DEVKIT_ROOT"
+
+
+def token_list_path(tokens: str) -> Path:
+    """A token list: a path as given, or a bare name (``navtrain``) for navsim's scene filter of that name
+    under ``$NAVSIM_DEVKIT_ROOT`` (the navsim clone NAVSIM's install guide sets it to)."""
+    import os
+
+    if "/" in tokens or Path(tokens).suffix:
+        return Path(tokens).expanduser()
+    root = os.environ.get(DEVKIT_ROOT_ENV)
+    if not root:
+        raise NavsimDataError(f"tokens: {tokens!r} names navsim's scene filter {SCENE_FILTERS}/{tokens}.yaml, but "
+                              f"{DEVKIT_ROOT_ENV} is not set: export it (your navsim clone) or give the file's path")
+    return Path(root).expanduser() / SCENE_FILTERS / f"{tokens}.yaml"
 
 
 @dataclass(frozen=True)
@@ -91,6 +111,7 @@ class NavsimSource(DataSource):
             raise NavsimDataError(f"drivable_layers: {unknown[0]!r} is not a layer name")
         self.cache = dict(cache or {})
         self._scenes: dict[str, list[SceneRef]] = {}
+        self._datasets: dict[str, NavsimDataset] = {}
 
     def spec(self, split: str) -> SplitSpec:
         if split not in self.splits:
@@ -104,7 +125,7 @@ class NavsimSource(DataSource):
             folder = self.roots.logs(spec.logs)
             if not folder.is_dir():
                 raise NavsimDataError(f"{folder}: log folder of split {split!r} not found")
-            log_names, tokens = read_token_list(spec.tokens) if spec.tokens else (None, None)
+            log_names, tokens = read_token_list(token_list_path(spec.tokens)) if spec.tokens else (None, None)
             paths = sorted(folder.glob("*.pkl"))
             if log_names is not None:
                 known = {p.stem for p in paths}
@@ -153,16 +174,34 @@ class NavsimSource(DataSource):
         return NavsimDataset(self, split, sensors=False)
 
     def expert_trajectories(self, split: str, workers: int = 1) -> np.ndarray:
-        dataset = NavsimDataset(self, split, sensors=False, groups=("targets",))
-        return np.stack([dataset.build(i)["targets"]["trajectory"] for i in range(len(dataset))]) \
-            if len(dataset) else np.zeros((0, 8, 3), np.float32)
+        """``targets.trajectory`` of every scene, read from the log poses alone (no sensors, no map)."""
+        logs: dict[Path, list[dict]] = {}
+        rows = []
+        for ref in self.scenes(split):
+            if ref.log not in logs:
+                logs = {ref.log: load_log(ref.log, self.roots, annotated=self.spec(split).annotated)}
+            rows.append(F.trajectory(logs[ref.log], ref.current))
+        return np.stack(rows) if rows else np.zeros((0, 8, 3), np.float32)
+
+    def sample(self, split: str, index: int) -> dict:
+        """Sample ``index`` of ``split`` (numpy), what ``mapworld data cache`` writes."""
+        if split not in self._datasets:
+            self._datasets[split] = NavsimDataset(self, split)
+        return self._datasets[split].sample(index)
+
+    def token(self, split: str, index: int) -> str:
+        return self.scenes(split)[index].token
 
     def cache_spec(self, split: str, groups: tuple[str, ...] = ("features", "targets", "meta"), shard_size: int = 256):
         from ..cache import CacheSpec
 
         return CacheSpec(identity=self.identity(split), split=split, profile=self.profile_name, sensors=self.sensors,
                          future_sensors=self.future_sensors, groups=tuple(groups), size=len(self.scenes(split)),
-                         shard_size=shard_size)
+                         shard_size=shard_size, evaluation=self.is_evaluation(split))
+
+    def is_evaluation(self, split: str) -> bool:
+        spec = self.spec(split)
+        return (spec.evaluation if spec.evaluation is not None else "train" not in split) and spec.annotated
 
 
 class NavsimDataset(Dataset):
@@ -175,7 +214,7 @@ class NavsimDataset(Dataset):
         self.spec = source.spec(split)
         self.sensors = source.sensors if sensors is None else sensors
         self.future_sensors = self.sensors and source.future_sensors
-        self.evaluation = split != "train"
+        self.evaluation = source.is_evaluation(split)
         self.groups = groups
         self._logs: OrderedDict[Path, list[dict]] = OrderedDict()
 
@@ -237,15 +276,19 @@ class NavsimDataset(Dataset):
                 sample["scene"]["alt_futures"] = sample["scene"]["expert_future"][None]
         return sample
 
-    def __getitem__(self, index: int) -> dict:
+    def sample(self, index: int) -> dict:
+        """Sample ``index`` as numpy arrays, validated against the contract."""
         if not 0 <= index < len(self.refs):
             raise IndexError(f"index {index} out of range for split {self.split!r} of size {len(self.refs)}")
         sample = self.build(index)
         groups = tuple(g for g in self.groups if g in sample)
         try:
-            validate(sample, self.source.dims(), evaluation=self.evaluation and self.spec.annotated,
+            validate(sample, self.source.dims(), evaluation=self.evaluation,
                      sensors=self.sensors, future_sensors=self.future_sensors, groups=groups)
         except ContractError as err:
             raise ContractError(f"NAVSIM {self.split}[{index}] ({self.refs[index].token}): {err}") from None
-        return to_torch(sample)
+        return sample
+
+    def __getitem__(self, index: int) -> dict:
+        return to_torch(self.sample(index))
 

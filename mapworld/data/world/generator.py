@@ -194,6 +194,9 @@ class EmbeddedWorld:
                 "split": split}
         return {"features": features, "targets": targets, "scene": scene, "meta": meta}
 
+    def token(self, split: str, index: int) -> str:
+        return sample_token(self.config.seed, split, index)
+
     def expert_trajectory(self, split: str, index: int) -> np.ndarray:
         """``targets.trajectory`` (8, 3) of sample ``(split, index)``, simulated but not rendered
         (what trajectory anchors are clustered from)."""
