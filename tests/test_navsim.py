@@ -221,3 +221,44 @@ def test_the_shipped_navsim_config_trains_with_the_published_recipe(navsim_root,
     main(["test", *configs, *here, f"--ckpt_path={next(tmp_path.rglob('last.ckpt'))}"])
     rows = next(tmp_path.rglob("test_scores/per_scene.csv")).read_text().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == tokens[4:]
+
+
+def test_navsim_feature_cache_reports_failed_tokens_and_resumes(navsim_root, tmp_path):
+    import json
+    import shutil
+
+    from mapworld.cli import main
+    from mapworld.data.cache import CacheError, write_cache
+
+    data = tmp_path / "data"
+    shutil.copytree(navsim_root["data"], data)
+    src = NavsimSource({"navtrain": "mini"}, profile="tiny", data_root=str(data), maps_root=str(navsim_root["maps"]))
+    spec = src.cache_spec("navtrain", shard_size=2)
+    victim = src.scenes("navtrain")[3]
+    frame = load_log(victim.log, src.roots)[victim.current]
+    lidar = src.roots.sensors("mini") / frame["lidar_path"]
+    moved = lidar.with_suffix(".bak")
+    lidar.rename(moved)
+    with pytest.raises(CacheError, match=rf"1 sample\(s\) failed \(first: {victim.token}: .*point cloud missing"):
+        write_cache(src, spec, tmp_path / "cache", workers=2, progress=False)
+    report = json.loads((tmp_path / "cache" / "failed.json").read_text())
+    assert [f["token"] for f in report["failed"]] == [victim.token] and report["incomplete_shards"] == ["shard-00001"]
+    assert sorted(p.name for p in (tmp_path / "cache" / "shards").iterdir()) == ["shard-00000", "shard-00002"]
+    assert not (tmp_path / "cache" / "index.json").exists()  # unusable until complete
+    moved.rename(lidar)  # the data fixed, a rerun writes the missing shard only
+    cfg = tmp_path / "data.yaml"
+    cfg.write_text("data:\n  init_args:\n    source:\n      class_path: mapworld.data.navsim.source.NavsimSource\n"
+                   f"      init_args:\n        profile: tiny\n        data_root: {data}\n"
+                   f"        maps_root: {navsim_root['maps']}\n        splits: {{navtrain: mini}}\n")
+    main(["data", "cache", "--config", str(cfg), "--split", "navtrain", "--to", str(tmp_path / "cache"),
+          "--shard-size", "2", "--workers", "1", "--quiet"])
+    assert not (tmp_path / "cache" / "failed.json").exists()
+    cached = NavsimSource({"navtrain": "mini"}, profile="tiny", data_root=str(data), maps_root=str(navsim_root["maps"]),
+                          cache={"navtrain": str(tmp_path / "cache")}).dataset("navtrain")
+    direct = src.dataset("navtrain")
+    for i in (0, 3, 5):
+        a, b = cached[i], direct[i]
+        assert a["meta"]["token"] == b["meta"]["token"]
+        for key in ("lidar", "camera", "ego_status"):
+            assert torch.equal(a["features"][key], b["features"][key]), key
+        assert torch.equal(a["targets"]["bev_semantic"], b["targets"]["bev_semantic"])
