@@ -103,6 +103,23 @@ def _data(args: argparse.Namespace) -> None:
         print(json.dumps(verify_cache(args.dir)))
 
 
+def _navsim(args: argparse.Namespace) -> None:
+    import json
+
+    import torch
+
+    from .data.navsim.submission import predict_submission, write_submission
+
+    cli = lightning_cli([a for c in args.config for a in ("--config", c)], run=False)
+    state = torch.load(args.ckpt, map_location="cpu", weights_only=False)  # a checkpoint this zoo wrote
+    cli.model.load_state_dict(state["state_dict"])
+    plans = predict_submission(cli.model, cli.datamodule.source.dataset(args.split), args.batch_size)
+    meta = {"team_name": args.team_name, "authors": args.authors, "email": args.email,
+            "institution": args.institution, "country / region": args.country}
+    path = write_submission(args.to, plans, meta)
+    print(json.dumps({"submission": str(path), "split": args.split, "scenes": len(plans)}))
+
+
 def _report(args: argparse.Namespace) -> None:
     from .bench import print_result
     from .data.world.report import world_report
@@ -300,6 +317,18 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("dir")
     for q in (c, v):
         q.set_defaults(func=_data)
+    n = sub.add_parser("navsim", help="NAVSIM data: leaderboard submissions (docs/navsim.md)")
+    nsub = n.add_subparsers(dest="action", required=True)
+    q = nsub.add_parser("submission", help="write NAVSIM's submission.pkl for a split of logs without annotations")
+    q.add_argument("--config", action="append", required=True, metavar="CFG",
+                   help="the run's configs, e.g. zoo/map_world.yaml and configs/navsim.yaml")
+    q.add_argument("--ckpt", required=True, help="checkpoint of that run")
+    q.add_argument("--split", default="private_test_e2e", help="a split of the data source")
+    q.add_argument("--to", default="submission.pkl")
+    q.add_argument("--batch-size", type=int, default=16)
+    for field in ("team-name", "authors", "email", "institution", "country"):
+        q.add_argument(f"--{field}", required=True, help="required by NAVSIM's leaderboard")
+    q.set_defaults(func=_navsim)
     r = sub.add_parser("report", help="statistics of a world split (scenario mix, events, future spread)")
     r.add_argument("what", choices=["world"])
     r.add_argument("--split", default="val", choices=["train", "val", "test", "ood"])

@@ -189,6 +189,16 @@ def test_fit_and_test_run_on_navsim_data(navsim_root, tmp_path):
     src = source(navsim_root)
     assert [r["token"] for r in rows] == [s.token for s in src.scenes("test")]  # every scene scored, once
     assert all(0.0 <= float(r["pdms"]) <= 1.0 for r in rows)
+    # the same checkpoint writes a submission for a split read as logs without annotations
+    cfg = tmp_path / "private.yaml"
+    cfg.write_text("data:\n  init_args:\n    source:\n      class_path: mapworld.data.navsim.source.NavsimSource\n"
+                   f"      init_args:\n        profile: tiny\n        data_root: {navsim_root['data']}\n"
+                   f"        maps_root: {navsim_root['maps']}\n"
+                   "        splits: {private: {logs: mini, annotated: false}}\n")
+    main(["navsim", "submission", "--config", str(ROOT / "zoo" / "ego_mlp.yaml"), "--config", str(cfg),
+          "--ckpt", str(ckpt), "--split", "private", "--to", str(tmp_path / "submission.pkl"), "--team-name", "t",
+          "--authors", "a", "--email", "e@f.g", "--institution", "i", "--country", "c"])
+    assert (tmp_path / "submission.pkl").stat().st_size > 0
 
 
 def test_the_shipped_navsim_config_trains_with_the_published_recipe(navsim_root, tmp_path, monkeypatch, capsys):
@@ -262,3 +272,66 @@ def test_navsim_feature_cache_reports_failed_tokens_and_resumes(navsim_root, tmp
         for key in ("lidar", "camera", "ego_status"):
             assert torch.equal(a["features"][key], b["features"][key]), key
         assert torch.equal(a["targets"]["bev_semantic"], b["targets"]["bev_semantic"])
+
+
+def _stand_in_modules(monkeypatch):
+    """navsim's Trajectory and nuplan's TrajectorySampling as plain dataclasses under their module paths."""
+    import dataclasses
+    import sys
+    import types
+
+    @dataclasses.dataclass
+    class TrajectorySampling:
+        num_poses: int | None = None
+        time_horizon: float | None = None
+        interval_length: float | None = None
+
+        def __hash__(self):  # nuplan defines one; a dataclass default needs it on Python >= 3.11
+            return hash((self.num_poses, self.time_horizon, self.interval_length))
+
+    @dataclasses.dataclass
+    class Trajectory:
+        poses: np.ndarray
+        trajectory_sampling: TrajectorySampling = TrajectorySampling(8, 4.0, 0.5)
+
+    for path, cls in (("navsim.common.dataclasses", Trajectory),
+                      ("nuplan.planning.simulation.trajectory.trajectory_sampling", TrajectorySampling)):
+        parts = path.split(".")
+        for i in range(1, len(parts) + 1):
+            monkeypatch.setitem(sys.modules, ".".join(parts[:i]), types.ModuleType(".".join(parts[:i])))
+        setattr(sys.modules[path], cls.__name__, cls)
+    return Trajectory, TrajectorySampling
+
+
+def test_submission_has_navsims_pickled_layout(navsim_root, tmp_path, monkeypatch):
+    import pickletools
+
+    from mapworld.data.navsim.submission import predict_submission, write_submission
+    from mapworld.models import create_model
+
+    unannotated = nf.build(tmp_path / "private", split="private_test_e2e", annotated=False)
+    src = NavsimSource({"private_test_e2e": {"logs": "private_test_e2e", "annotated": False}}, profile="tiny",
+                       data_root=str(unannotated["data"]), maps_root=str(unannotated["maps"]))
+    dataset = src.dataset("private_test_e2e")
+    assert "targets" not in dataset[0]  # logs without anns: features only
+    model = create_model("transfuser", profile="tiny", image_backbone="resnet18", lidar_backbone="resnet18")
+    plans = predict_submission(model, dataset, batch_size=8)
+    assert list(plans) == [s.token for s in src.scenes("private_test_e2e")]
+    meta = {"team_name": "zoo", "authors": "us", "email": "a@b.c", "institution": "x", "country / region": "y"}
+    path = write_submission(tmp_path / "submission.pkl", plans, meta)
+    raw = path.read_bytes()
+    names = [a for op, a, _ in pickletools.genops(raw) if op.name == "SHORT_BINUNICODE"]
+    assert "navsim.common.dataclasses" in names and "numpy.core.multiarray" in names
+    assert b"mapworld" not in raw and b"numpy._core" not in raw  # loads where only navsim and numpy 1 exist
+    Trajectory, TrajectorySampling = _stand_in_modules(monkeypatch)
+    loaded = pickle.loads(raw)
+    assert {k: loaded[k] for k in meta} == meta and len(loaded["predictions"]) == 1
+    predictions = loaded["predictions"][0]
+    assert list(predictions) == list(plans)
+    first = predictions[next(iter(plans))]
+    assert type(first) is Trajectory and type(first.trajectory_sampling) is TrajectorySampling
+    assert vars(first.trajectory_sampling) == {"num_poses": 8, "time_horizon": 4.0, "interval_length": 0.5}
+    assert first.poses.dtype == np.float32 and np.array_equal(first.poses, plans[next(iter(plans))])
+    with pytest.raises(ValueError, match="'email' is required"):
+        write_submission(tmp_path / "bad.pkl", plans, {**meta, "email": ""})
+    assert not (tmp_path / "bad.pkl").exists()
