@@ -1,7 +1,7 @@
 # MAP-only (`tab:mode` of ../shared/paper/map_world.tex): masked action planning on TransFuser perception,
 # K = 4 noise-perturbed mode queries, 3 trajectory-decoder layers, no world model; mapworld fit --config zoo/map_only.yaml
 # The same CPU schedule as zoo/map_world.yaml (docs/models.md: the measured time); the paper's recipe:
-#   --config zoo/map_only.yaml --config configs/recipes/map_world_gpu.yaml
+#   --config zoo/map_only.yaml --config configs/recipes/paper_gpu.yaml
 seed_everything: 0
 model:
   class_path: mapworld.models.map_world.MAPOnly

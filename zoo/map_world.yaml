@@ -3,7 +3,7 @@
 # model (4 s ahead, 2 layers) that trains the modes and their probabilities; mapworld fit --config zoo/map_world.yaml
 # This is the CPU schedule on the embedded world's `default` profile (docs/models.md: the measured time).
 # The paper's recipe (paper profile, ResNet-34s, AdamW 6e-4, batch 256 over 2 GPUs, 100 epochs):
-#   --config zoo/map_world.yaml --config configs/recipes/map_world_gpu.yaml
+#   --config zoo/map_world.yaml --config configs/recipes/paper_gpu.yaml   (on NAVSIM data: configs/navsim.yaml)
 # Every ablation of the paper: --config zoo/map_world.yaml --config configs/ablations/<table>_<row>.yaml
 seed_everything: 0
 model:

@@ -2,7 +2,7 @@
 # queries, BEV semantics); mapworld fit --config zoo/transfuser.yaml
 # This is the CPU schedule on the embedded world's `default` profile (docs/models.md: about 15 minutes
 # on 2 cores). NAVSIM's GPU recipe (paper profile, ResNet-34s, batch 64, 100 epochs, 16-mixed):
-#   --config zoo/transfuser.yaml --config configs/recipes/navsim_gpu.yaml
+#   --config zoo/transfuser.yaml --config configs/recipes/paper_gpu.yaml   (on NAVSIM data: configs/navsim.yaml)
 seed_everything: 0
 model:
   class_path: mapworld.models.transfuser.TransFuser
