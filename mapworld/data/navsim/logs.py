@@ -27,15 +27,32 @@ NUM_FUTURE_FRAMES = 10
 FRAME_INTERVAL_S = 0.5  # logs are nuPlan at 2 Hz (OpenScene --sample-interval 10 on 20 Hz)
 CAMERAS = ("CAM_F0", "CAM_L0", "CAM_L1", "CAM_L2", "CAM_R0", "CAM_R1", "CAM_R2", "CAM_B0")
 
-# Frame-dict keys the reader uses; written by OpenScene create_openscene_metadata.py and read by
-# navsim/common/dataclasses.py (Frame / EgoStatus / Annotations / Cameras / Lidar, from_scene_dict_list).
-FRAME_KEYS = (
-    "token", "timestamp", "log_name", "map_location", "roadblock_ids", "traffic_lights",
-    "ego2global_translation", "ego2global_rotation", "ego_dynamic_state", "driving_command",
-    "lidar_path", "cams",
-)
-CAMERA_KEYS = ("data_path", "sensor2lidar_rotation", "sensor2lidar_translation", "cam_intrinsic", "distortion")
-ANNOTATION_KEYS = ("gt_boxes", "gt_names", "gt_velocity_3d", "instance_tokens", "track_tokens")
+# Frame-dict keys the reader uses, each with where it is defined: written by OpenDriveLab/OpenScene@7286074
+# DriveEngine/process_data/create_openscene_metadata.py and read by autonomousvision/navsim@0a380a9
+# navsim/common/dataclasses.py (D) and navsim/common/dataloader.py (L).
+FRAME_KEYS = {
+    "token": "L filter_scenes (the scene token is frame num_history_frames - 1's)",
+    "timestamp": "D Frame.timestamp (us)",
+    "log_name": "D SceneMetadata.log_name; L get_tokens_list_per_log",
+    "map_location": "D Scene._build_map_api (asserted in MAP_LOCATIONS)",
+    "roadblock_ids": "L filter_scenes has_route; D Frame.roadblock_ids (the route)",
+    "traffic_lights": "D Frame.traffic_lights: [(lane_connector_id, is_red)]",
+    "ego2global_translation": "D AgentInput / Scene._build_ego_status: rear-axle x, y",
+    "ego2global_rotation": "D same: quaternion [w, x, y, z], heading = yaw",
+    "ego_dynamic_state": "D EgoStatus: velocity [:2], acceleration [2:4]",
+    "driving_command": "D EgoStatus.driving_command: one-hot (left, forward, right, unknown)",
+    "lidar_path": "D Lidar.from_paths: relative to sensor_blobs/<split>",
+    "cams": "D Cameras.from_camera_dict: keyed CAM_F0 ... CAM_B0",
+}
+CAMERA_KEYS = {  # D Cameras.from_camera_dict / Camera
+    "data_path": "relative to sensor_blobs/<split>", "sensor2lidar_rotation": "p_lidar = R p_cam + t",
+    "sensor2lidar_translation": "t", "cam_intrinsic": "3 x 3", "distortion": "OpenCV coefficients",
+}
+ANNOTATION_KEYS = {  # D Annotations (all of equal length)
+    "gt_boxes": "(N, 7) x, y, z, length, width, height, heading in the ego frame (BoundingBoxIndex)",
+    "gt_names": "vehicle, pedestrian, bicycle, traffic_cone, barrier, czone_sign, generic_object",
+    "gt_velocity_3d": "(N, 3)", "instance_tokens": "(N,)", "track_tokens": "(N,) a track across frames",
+}
 
 
 class NavsimDataError(ValueError):
@@ -95,7 +112,7 @@ def load_log(path: Path, roots: DataRoots, annotated: bool = True) -> list[dict]
 
 
 def check_frame(frame: dict, where: str, annotated: bool) -> None:
-    keys = FRAME_KEYS + (("anns",) if annotated else ())
+    keys = tuple(FRAME_KEYS) + (("anns",) if annotated else ())
     for key in keys:
         if key not in frame:
             raise NavsimDataError(f"{where} ({frame.get('token', '?')}): frame dict lacks {key!r}")

@@ -47,6 +47,17 @@ GENERIC_DRIVABLE_AREA = "generic_drivable_areas"
 STOP_LINE = "stop_polygons"
 BASELINE_PATHS = "baseline_paths"
 
+# Columns read per layer, with where the devkit reads them (motional/nuplan-devkit@ce3c323, files under
+# nuplan/common/maps/nuplan_map/); a layer without one of them is refused, naming layer and column.
+LAYER_COLUMNS = {
+    LANE: {"lane_group_fid": "lane.py NuPlanLane.get_roadblock_id", "speed_limit_mps": "lane.py speed_limit_mps"},
+    LANE_CONNECTOR: {"exit_lane_fid": "lane_connector.py incoming_edges (the lane it leaves)",
+                     "entry_lane_fid": "lane_connector.py outgoing_edges (the lane it enters)",
+                     "lane_group_connector_fid": "lane_connector.py get_roadblock_id"},
+    LANE_CONNECTOR_POLYGON: {"lane_connector_fid": "lane_connector.py polygon"},
+    BASELINE_PATHS: {"lane_fid": "lane.py baseline_path", "lane_connector_fid": "lane_connector.py baseline_path"},
+}
+
 # Drivable area as NAVSIM's scorer builds it: PDMDrivableMap.from_simulation over ROADBLOCK, ROADBLOCK_CONNECTOR,
 # INTERSECTION and CARPARK_AREA (navsim@0a380a9 .../pdm_planner/observation/pdm_occupancy_map.py). The devkit's
 # own DRIVABLE_AREA adds road_segments and generic_drivable_areas (nuplan_map.py _initialize_drivable_area).
@@ -136,6 +147,10 @@ class NuPlanMap:
             columns = {}
             for col, dtype, values in zip(info["fields"], info["dtypes"], fields, strict=True):
                 columns[col] = _reference_ids(values) if col.endswith("_fid") and dtype != "object" else values
+            for col in LAYER_COLUMNS.get(name, {}):
+                if col not in columns:
+                    raise NavsimDataError(f"{self.path}: layer {name!r} lacks column {col!r} "
+                                          f"(nuplan-devkit reads it in {LAYER_COLUMNS[name][col]})")
             self._layers[name] = Layer(name, np.array([str(int(f)) for f in fids], dtype=object), geometry, columns)
         return self._layers[name]
 
