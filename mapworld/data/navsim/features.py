@@ -129,8 +129,8 @@ def bev_map_layers(nuplan_map: maps.NuPlanMap, pose: np.ndarray, profile: Sensor
     x, y = float(pose[0]), float(pose[1])
     lanes, inter, walk = (nuplan_map.layer(n) for n in (maps.LANE, maps.INTERSECTION, maps.WALKWAYS))
     road = list(lanes.geometry[lanes.proximal(x, y, BEV_RADIUS)]) + list(inter.geometry[inter.proximal(x, y, BEV_RADIUS)])
-    raster.fill(canvas, _local_rings(road, pose, grid), 1)
-    raster.fill(canvas, _local_rings(walk.geometry[walk.proximal(x, y, BEV_RADIUS)], pose, grid), 2)
+    raster.fill_each(canvas, _local_rings(road, pose, grid), 1)
+    raster.fill_each(canvas, _local_rings(walk.geometry[walk.proximal(x, y, BEV_RADIUS)], pose, grid), 2)
     lines = [shapely.get_coordinates(g) for g in baseline_paths_near(nuplan_map, x, y, BEV_RADIUS)]
     thickness = max(int(round(0.5 / profile.bev_resolution)), 1)
     raster.polylines(canvas, [grid.pixels(to_local(line, pose)) for line in lines], 3, thickness)

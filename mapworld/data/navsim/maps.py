@@ -58,6 +58,29 @@ LAYER_COLUMNS = {
     BASELINE_PATHS: {"lane_fid": "lane.py baseline_path", "lane_connector_fid": "lane_connector.py baseline_path"},
 }
 
+# The nuPlan GeoPackage schema as written by :func:`write_map` (every layer, even an empty one, as nuPlan's
+# map files hold them all): geometry type and the typed columns (nuplan_map.py / map_api.py NuPlanMapWrapper).
+SCHEMA = {
+    LANE: ("Polygon", {"lane_fid": "int", "lane_group_fid": "int", "lane_index": "int", "speed_limit_mps": "float",
+                       "left_boundary_fid": "int", "right_boundary_fid": "int"}),
+    BASELINE_PATHS: ("LineString", {"lane_fid": "int", "lane_connector_fid": "int"}),
+    LANE_CONNECTOR: ("LineString", {"exit_lane_fid": "int", "entry_lane_fid": "int", "lane_group_connector_fid": "int",
+                                    "speed_limit_mps": "float", "traffic_light_stop_line_fids": "str"}),
+    LANE_CONNECTOR_POLYGON: ("Polygon", {"lane_connector_fid": "int", "left_boundary_fid": "int",
+                                         "right_boundary_fid": "int"}),
+    ROADBLOCK: ("Polygon", {}),
+    ROADBLOCK_CONNECTOR: ("Polygon", {"from_lane_group_fid": "int", "to_lane_group_fid": "int",
+                                      "intersection_fid": "int"}),
+    "road_segments": ("Polygon", {}),
+    INTERSECTION: ("Polygon", {}),
+    WALKWAYS: ("Polygon", {}),
+    CROSSWALK: ("Polygon", {}),
+    CARPARK_AREA: ("Polygon", {}),
+    GENERIC_DRIVABLE_AREA: ("Polygon", {}),
+    STOP_LINE: ("Polygon", {"stop_polygon_type_fid": "int"}),
+    "boundaries": ("LineString", {}),
+}
+
 # Drivable area as NAVSIM's scorer builds it: PDMDrivableMap.from_simulation over ROADBLOCK, ROADBLOCK_CONNECTOR,
 # INTERSECTION and CARPARK_AREA (navsim@0a380a9 .../pdm_planner/observation/pdm_occupancy_map.py). The devkit's
 # own DRIVABLE_AREA adds road_segments and generic_drivable_areas (nuplan_map.py _initialize_drivable_area).
@@ -174,45 +197,52 @@ def write_map(maps_root: Path, location: str, version: str, layers: dict[str, di
     """Write ``<maps_root>/<location>/<version>/map.gpkg`` in the nuPlan schema and record the version
     in ``nuplan-maps-v1.0.json`` (merged with what is there).
 
-    ``layers`` maps a layer name to ``{"fid": ints, "geometry": shapely geometries in projected_crs metres,
-    <column>: values, ...}`` (no ``geometry`` key: an attribute table). Geometries are stored in
-    ``stored_crs`` (the devkit reprojects every layer to the ``meta`` table's ``projectedCoordSystem``).
-    The file is written under a temporary name and renamed.
+    ``layers`` maps a layer of :data:`SCHEMA` to ``{"fid": ints, "geometry": shapely geometries in
+    projected_crs metres, <column>: values (None: NULL), ...}``; the schema's other layers are written
+    empty. Geometries are stored in ``stored_crs`` (the devkit reprojects every layer to the ``meta``
+    table's ``projectedCoordSystem``). The file is written under a temporary name and renamed.
     """
     from pyogrio import raw
     from pyproj import Transformer
 
     if location not in MAP_LOCATIONS:
         raise ValueError(f"location {location!r}: the devkit only opens {', '.join(MAP_LOCATIONS)}")
+    unknown = sorted(set(layers) - set(SCHEMA))
+    if unknown:
+        raise ValueError(f"layer {unknown[0]!r}: not a layer of the nuPlan schema (maps.SCHEMA)")
     folder = Path(maps_root) / location / version
     folder.mkdir(parents=True, exist_ok=True)
     tmp = folder / "map.partial.gpkg"
     tmp.unlink(missing_ok=True)
     to_stored = Transformer.from_crs(projected_crs, stored_crs, always_xy=True)
-    tables = {"meta": {"key": ["projectedCoordSystem"], "value": [projected_crs]}, **layers}
-    for i, (name, table) in enumerate(tables.items()):
-        table = dict(table)
-        geometry = table.pop("geometry", None)
-        fields, masks = {}, []
-        for key, values in table.items():
-            null = np.array([v is None for v in values])
-            present = [v for v in values if v is not None]
-            if present and all(isinstance(v, str) for v in present):
-                fields[key] = np.array(["" if v is None else v for v in values], dtype=object)
-            else:  # numbers; None is a NULL (nuPlan's nullable integer references)
-                kind = np.int64 if all(isinstance(v, (int, np.integer)) for v in present) else np.float64
-                fields[key] = np.array([0 if v is None else v for v in values], dtype=kind)
+    meta = {"key": np.array(["projectedCoordSystem"], dtype=object), "value": np.array([projected_crs], dtype=object)}
+    raw.write(str(tmp), None, list(meta.values()), list(meta), layer="meta", driver="GPKG")
+    for name, (kind, column_types) in SCHEMA.items():
+        table = layers.get(name, {})
+        fids = list(table.get("fid", []))
+        geometry = list(table.get("geometry", []))
+        if len(geometry) != len(fids):
+            raise ValueError(f"layer {name!r}: {len(fids)} fids but {len(geometry)} geometries")
+        fields, masks = {"fid": np.asarray(fids, dtype=np.int64)}, [np.zeros(len(fids), bool)]
+        for key, kind_of in column_types.items():
+            values = list(table.get(key, [None] * len(fids)))
+            null = np.array([v is None for v in values], bool)
+            if kind_of == "str":
+                fields[key] = np.array(["" if v is None else str(v) for v in values], dtype=object)
+            else:
+                dtype = np.int64 if kind_of == "int" else np.float64
+                fields[key] = np.array([0 if v is None else v for v in values], dtype=dtype)
             masks.append(null)
-        wkb, kind = None, None
-        if geometry is not None:
-            moved = shapely.transform(np.asarray(geometry, dtype=object),
-                                      lambda xy: np.stack(to_stored.transform(xy[:, 0], xy[:, 1]), axis=1))
-            wkb = np.array([shapely.to_wkb(g) for g in moved], dtype=object)
-            kind = shapely.get_type_id(moved[0])
-            kind = {0: "Point", 1: "LineString", 3: "Polygon", 6: "MultiPolygon"}[int(kind)]
-        raw.write(str(tmp), wkb, list(fields.values()), list(fields), field_mask=masks if any(m.any() for m in masks)
-                  else None, layer=name, driver="GPKG",
-                  geometry_type=kind, crs=stored_crs if geometry is not None else None, append=i > 0)
+        moved = shapely.transform(np.asarray(geometry, dtype=object),
+                                  lambda xy: np.stack(to_stored.transform(xy[:, 0], xy[:, 1]), axis=1)) \
+            if geometry else np.array([], dtype=object)
+        wkb = np.array([shapely.to_wkb(g) for g in moved], dtype=object)
+        if len(moved) and any(g.geom_type not in (kind, "Multi" + kind) for g in moved):
+            raise ValueError(f"layer {name!r}: geometries must be {kind}s")
+        raw.write(str(tmp), wkb, list(fields.values()), list(fields),
+                  field_mask=masks if any(m.any() for m in masks) else None, layer=name, driver="GPKG",
+                  geometry_type="Unknown" if any(g.geom_type.startswith("Multi") for g in moved) else kind,
+                  crs=stored_crs, append=True)
     tmp.replace(folder / "map.gpkg")
     versions = Path(maps_root) / f"{MAP_VERSION}.json"
     meta = json.loads(versions.read_text()) if versions.is_file() else {}

@@ -4,7 +4,7 @@ What NAVSIM's metric cache computes (navsim@0a380a9 ``metric_caching/metric_cach
 ``pdm_planner/observation/pdm_occupancy_map.py`` / ``pdm_observation.py``) is rasterised
 into the same fixed grid as the embedded world (0.25 m, x in [-24, 104), y in [-56, 56)):
 
-- ``drivable``: polygons of :data:`maps.DRIVABLE_LAYERS` within 100 m (``PDMDrivableMap``);
+- ``drivable``: polygons of :data:`maps.DRIVABLE_LAYERS` around the ego (``PDMDrivableMap``);
 - ``lane_id``: the lane polygons of that area, numbered per scene (connectors not painted, as
   in the world); ``intersection``: intersections;
 - ``oncoming``: everywhere outside the route's lanes and lane connectors, i.e. NAVSIM's
@@ -33,8 +33,11 @@ from .logs import FRAME_INTERVAL_S, global_pose
 
 DT = 0.1
 STEPS_PER_FRAME = int(round(FRAME_INTERVAL_S / DT))
-MAP_RADIUS = 100.0  # metric cache map radius
-ROUTE_LENGTH = 250.0  # m of centerline followed ahead of the ego's lane
+# map objects within this square half-side: the whole scene raster (its far corners are 118 m away).
+# NAVSIM's metric cache uses 100 m; what lies between is beyond the reach of a 4 s plan.
+MAP_RADIUS = 120.0
+ROUTE_LENGTH = 250.0  # m of centerline followed ahead of the ego's lane ...
+ROUTE_BEHIND = 25.0  # ... and behind it
 FALLBACK_SPEED_LIMIT = 15.0  # m/s, PDM-Closed IDM fallback speed
 MOVING_SPEED = 0.05  # m/s
 
@@ -118,7 +121,8 @@ def route_centerline(nuplan_map: maps.NuPlanMap, roadblock_ids: list[str], pose:
     with the smallest heading error, and a Dijkstra over route lanes joins baseline paths. In
     a route every lane leads to one successor in the route, so the search reduces to
     following, from the starting lane, the successor inside the route (lane -> connector with
-    ``exit_lane_fid`` = lane -> its ``entry_lane_fid``) until :data:`ROUTE_LENGTH` m or the route ends.
+    ``exit_lane_fid`` = lane -> its ``entry_lane_fid``) until :data:`ROUTE_LENGTH` m or the route ends,
+    and likewise backwards for :data:`ROUTE_BEHIND` m (``scene.route`` starts 20 m behind the ego).
     """
     lane_ids, conn_ids = route_lanes(nuplan_map, roadblock_ids)
     where = str(nuplan_map.path)
@@ -146,23 +150,32 @@ def route_centerline(nuplan_map: maps.NuPlanMap, roadblock_ids: list[str], pose:
     route_lane_set, route_conn_set = set(lane_ids), set(conn_ids)
     exits = connectors.column("exit_lane_fid", where)
     entries = connectors.column("entry_lane_fid", where)
-    pieces, length, visited = [line], float(np.hypot(*np.diff(line, axis=0).T).sum()), {fid}
-    while length < ROUTE_LENGTH:
-        if kind == "lane_fid":
-            nxt = [c for c, e in zip(connectors.ids, exits, strict=True) if e == fid and c in route_conn_set]
-            kind = "lane_connector_fid"
-        else:
-            nxt = [entries[connectors.index[fid]]] if entries[connectors.index[fid]] in route_lane_set else []
-            kind = "lane_fid"
-        nxt = [n for n in nxt if n not in visited]
-        line = _baseline(nuplan_map, kind, nxt[0]) if nxt else None
-        if line is None:
-            break
-        fid = nxt[0]
-        visited.add(fid)
-        pieces.append(line)
-        length += float(np.hypot(*np.diff(line, axis=0).T).sum())
-    return np.concatenate(pieces)
+
+    def follow(kind: str, fid: str, forward: bool, limit: float) -> list[np.ndarray]:
+        """Baselines from ``fid``'s neighbour on, inside the route, until ``limit`` metres."""
+        pieces, length, visited = [], 0.0, {fid}
+        while length < limit:
+            if kind == "lane_fid":  # a lane's successors / predecessors are connectors
+                ends = exits if forward else entries
+                nxt = [c for c, e in zip(connectors.ids, ends, strict=True) if e == fid and c in route_conn_set]
+                kind = "lane_connector_fid"
+            else:
+                end = (entries if forward else exits)[connectors.index[fid]]
+                nxt = [end] if end in route_lane_set else []
+                kind = "lane_fid"
+            nxt = [n for n in nxt if n not in visited]
+            line = _baseline(nuplan_map, kind, nxt[0]) if nxt else None
+            if line is None:
+                break
+            fid = nxt[0]
+            visited.add(fid)
+            pieces.append(line)
+            length += float(np.hypot(*np.diff(line, axis=0).T).sum())
+        return pieces
+
+    # behind the ego too: scene.route starts 20 m back
+    behind = follow(kind, fid, forward=False, limit=ROUTE_BEHIND)[::-1]
+    return np.concatenate([*behind, line, *follow(kind, fid, forward=True, limit=ROUTE_LENGTH)])
 
 
 def _proximal(nuplan_map: maps.NuPlanMap, name: str, pose: np.ndarray) -> tuple[np.ndarray, list]:
@@ -174,7 +187,7 @@ def _proximal(nuplan_map: maps.NuPlanMap, name: str, pose: np.ndarray) -> tuple[
 def _fill(shape, dtype, polys, origin, value=1) -> np.ndarray:
     canvas = np.zeros(shape, dtype)
     rings = [SCENE_GRID.pixels(to_local(r, origin)) for r in raster.polygon_rings(polys)]
-    raster.fill(canvas, rings, value)
+    raster.fill_each(canvas, rings, value)
     return canvas
 
 
@@ -190,7 +203,7 @@ def map_context(nuplan_map: maps.NuPlanMap, frames: list[dict], h: int,
     lane_id = np.zeros(shape, np.int16)
     lane_ids, lane_polys = _proximal(nuplan_map, maps.LANE, origin)
     for i, poly in enumerate(lane_polys):
-        raster.fill(lane_id, [g.pixels(to_local(r, origin)) for r in raster.polygon_rings([poly])], i + 1)
+        raster.fill_each(lane_id, [g.pixels(to_local(r, origin)) for r in raster.polygon_rings([poly])], i + 1)
     roadblocks = [str(r) for r in frames[h]["roadblock_ids"]]
     route_lane_ids, route_conn_ids = route_lanes(nuplan_map, roadblocks)
     lanes = nuplan_map.layer(maps.LANE)
@@ -211,7 +224,7 @@ def map_context(nuplan_map: maps.NuPlanMap, frames: list[dict], h: int,
                 lit.append(conn)
     light_id = np.zeros(shape, np.uint8)
     for i, conn in enumerate(lit):
-        raster.fill(light_id, [g.pixels(to_local(r, origin)) for r in raster.polygon_rings([conn_polygon[conn]])], i + 1)
+        raster.fill_each(light_id, [g.pixels(to_local(r, origin)) for r in raster.polygon_rings([conn_polygon[conn]])], i + 1)
     light_red = np.zeros((MAX_LIGHTS, HORIZON_STEPS), bool)
     for t in range(HORIZON_STEPS):
         k = min(h + t // STEPS_PER_FRAME, len(frames) - 1)
@@ -237,8 +250,8 @@ def map_context(nuplan_map: maps.NuPlanMap, frames: list[dict], h: int,
 def ego_context(frames: list[dict], h: int, first: int) -> dict[str, np.ndarray]:
     """``ego_state``, ``ego_past``, ``ego_past_states`` and ``expert_future`` from the logged poses at 10 Hz.
 
-    ``first`` is the earliest log frame used (history); speeds and accelerations are the
-    frames' ``ego_dynamic_state`` interpolated, yaw rates the derivative of the poses.
+    ``first`` is the earliest log frame used (history); velocities and accelerations are the frames'
+    ``ego_dynamic_state`` (interpolated between frames), steering and yaw rates derived from the poses.
     """
     idx = range(first, min(h + HORIZON_STEPS // STEPS_PER_FRAME + 1, len(frames)))
     times = np.array([(k - h) * FRAME_INTERVAL_S for k in idx])
@@ -250,9 +263,12 @@ def ego_context(frames: list[dict], h: int, first: int) -> dict[str, np.ndarray]
     accel = np.interp(t, times, dynamic[:, 2])
     origin = global_pose(frames[h])
     now = PAST_STEPS - 1
+    states = expert.ego_states(p10, speed, accel, range(0, now + 1), origin)
+    # body-frame velocity and acceleration as logged (NAVSIM's EgoState.build_from_rear_axle takes them)
+    states[:, 3:7] = np.stack([np.interp(t[:now + 1], times, dynamic[:, c]) for c in range(4)], 1)
     return {
-        "ego_state": expert.ego_states(p10, speed, accel, [now], origin)[0],
+        "ego_state": states[now],
         "ego_past": poses_to_local(p10[:PAST_STEPS], origin).astype(np.float32),
-        "ego_past_states": expert.ego_states(p10, speed, accel, range(0, now), origin),
+        "ego_past_states": states[:now],
         "expert_future": poses_to_local(p10[now:], origin).astype(np.float32),
     }

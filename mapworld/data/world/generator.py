@@ -145,11 +145,7 @@ class EmbeddedWorld:
         speed, accel = roll.v[0], roll.a[0]
 
         def status(k: int) -> np.ndarray:
-            line = self._route_line(m, plan, float(roll.s[0, k]))
-            cmd = expert.driving_command(line, ego[k])
-            h = np.unwrap(ego[:, 2])
-            yaw_rate = np.gradient(h, DT)[k]
-            return np.concatenate([cmd, [speed[k], 0.0, accel[k], speed[k] * yaw_rate]]).astype(np.float32)
+            return self.ego_status(plan, roll, ego, k)
 
         def history(k: int) -> np.ndarray:
             ks = [k - FRAME_STEPS * (NUM_HISTORY - 1 - i) for i in range(NUM_HISTORY)]
@@ -193,6 +189,15 @@ class EmbeddedWorld:
         meta = {"token": sample_token(self.config.seed, split, index), "scenario_type": plan.scenario_type,
                 "split": split}
         return {"features": features, "targets": targets, "scene": scene, "meta": meta}
+
+    def ego_status(self, plan: Plan, roll: Rollout, ego: np.ndarray, k: int) -> np.ndarray:
+        """``features.ego_status`` (8,) at step ``k``: the driving command toward the route leg, and the
+        body-frame rear-axle velocity (v, 0) and acceleration (a, v * yaw rate)."""
+        line = self._route_line(plan.scene.roadmap, plan, float(roll.s[0, k]))
+        cmd = expert.driving_command(line, ego[k])
+        yaw_rate = np.gradient(np.unwrap(ego[:, 2]), DT)[k]
+        v, a = roll.v[0], roll.a[0]
+        return np.concatenate([cmd, [v[k], 0.0, a[k], v[k] * yaw_rate]]).astype(np.float32)
 
     def token(self, split: str, index: int) -> str:
         return sample_token(self.config.seed, split, index)

@@ -77,6 +77,14 @@ def fill(canvas: np.ndarray, polys: list[np.ndarray], value) -> None:
         cv2.fillPoly(canvas, polys, value, lineType=cv2.LINE_8, shift=_SHIFT)
 
 
+def fill_each(canvas: np.ndarray, polys: list[np.ndarray], value) -> None:
+    """Fill polygons one by one. One ``cv2.fillPoly`` call over several contours leaves their overlaps
+    unfilled (its scanline fill is even-odd), so overlapping map objects are painted separately, as
+    NAVSIM paints each map object."""
+    for poly in polys:
+        cv2.fillPoly(canvas, [poly], value, lineType=cv2.LINE_8, shift=_SHIFT)
+
+
 def fill_boxes(canvas: np.ndarray, grid: Grid, boxes_local: np.ndarray, value) -> None:
     """Boxes (N, 5) = x, y, heading, length, width already in the ego frame."""
     if len(boxes_local) == 0:
