@@ -55,6 +55,11 @@ def _bench(args: argparse.Namespace) -> None:
         if not args.config or not args.ckpt:
             raise ValueError("bench diffusion-noise: --config zoo/<model>.yaml and --ckpt <checkpoint> are required")
         print_result(bench_diffusion_noise(args.config, args.ckpt, split=args.split, n=args.n or 64))
+    elif args.what == "navsim-roundtrip":
+        from .data.navsim.roundtrip import round_trip
+
+        print_result(round_trip(args.n, split=args.split if args.split != "test" else "val", profile=args.profile,
+                                sensors=not args.no_sensors, seed=args.seed))
     elif args.what == "train":
         if not args.config:
             raise ValueError("bench train: --config zoo/<model>.yaml is required")
@@ -82,6 +87,14 @@ def _data(args: argparse.Namespace) -> None:
 
     from .data.cache import verify_cache, write_cache
 
+    if args.action == "export-navsim":
+        from .data.navsim.export import export_world
+        from .data.world import EmbeddedWorld, WorldConfig
+
+        world = EmbeddedWorld(WorldConfig(seed=args.seed), args.profile, sensors=args.sensors)
+        n = args.n if args.n is not None else world.config.size(args.split)
+        print(json.dumps(export_world(world, args.split, range(n), args.to, sensors=args.sensors)))
+        return
     if args.action == "cache":
         if args.config:
             source = data_from_configs(args.config).source  # e.g. configs/navsim.yaml: --split navtrain
@@ -271,11 +284,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-sensors", action="store_true", help="skip the camera strip and the LiDAR panel")
     p.set_defaults(func=_preview)
     b = sub.add_parser("bench", help="benchmarks; the last line printed is JSON")
-    b.add_argument("what", choices=["data", "score", "train", "schedule", "sensors", "latency", "diffusion-noise"],
+    b.add_argument("what", choices=["data", "score", "train", "schedule", "sensors", "latency", "diffusion-noise",
+                                    "navsim-roundtrip"],
                    help="schedule: fit a zoo config on its default schedule (timed), then test its best checkpoint; "
                         "sensors: PDMS of a checkpoint with the camera or the LiDAR blanked; "
                         "latency: inference ms per sample of registered models, ratios to the last one; "
-                        "diffusion-noise: how much start noise a trained DiffusionDrive removes")
+                        "diffusion-noise: how much start noise a trained DiffusionDrive removes; "
+                        "navsim-roundtrip: export world samples as NAVSIM data, read them back, compare")
     b.add_argument("--models", nargs="+", help="latency: registered model names; ratios are against the last")
     b.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 8], help="latency: batch sizes")
     b.add_argument("--threads", type=int, default=2, help="latency: intra-op threads for every model")
@@ -313,6 +328,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--workers", type=int, default=2)
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--quiet", action="store_true")
+    x = dsub.add_parser("export-navsim", help="write world samples as a NAVSIM data root (logs, sensors, nuPlan maps)")
+    x.add_argument("--split", default="val", choices=["train", "val", "test", "ood"])
+    x.add_argument("--to", required=True, metavar="DIR")
+    x.add_argument("--n", type=int, default=None, help="the first n samples (default: the whole split)")
+    x.add_argument("--profile", default="paper", help="the camera render's size before scaling to 1920 x 1080")
+    x.add_argument("--sensors", action=argparse.BooleanOptionalAction, default=True)
+    x.add_argument("--seed", type=int, default=0)
+    x.set_defaults(func=_data)
     v = dsub.add_parser("verify", help="check every shard of a cache against its checksums")
     v.add_argument("dir")
     for q in (c, v):

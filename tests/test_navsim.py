@@ -335,3 +335,32 @@ def test_submission_has_navsims_pickled_layout(navsim_root, tmp_path, monkeypatc
     with pytest.raises(ValueError, match="'email' is required"):
         write_submission(tmp_path / "bad.pkl", plans, {**meta, "email": ""})
     assert not (tmp_path / "bad.pkl").exists()
+
+
+EXACT = ("features.ego_status", "features.history", "targets.trajectory", "targets.agent_states",
+         "targets.agent_labels", "scene.lane_id", "scene.intersection", "scene.red_light_at_frames",
+         "scene.speed_limit", "scene.agent_valid", "scene.agent_boxes_m", "scene.ego_state", "scene.route_m")
+
+
+def test_exported_world_reads_back_as_the_world_produced_it():
+    """200 varied val samples without sensors and 8 with: export to a NAVSIM root, read back, compare.
+
+    Exact up to float rounding: everything read from poses, annotations and map ids; within rasterisation
+    and interpolation: the rasters (drivable 0.25 m cells), the BEV map (NAVSIM queries a +-32 m square
+    that is not turned with the ego, so centerlines near the view's corners can be missing), and the
+    10 Hz ego arrays the reader interpolates from 2 Hz frames."""
+    from mapworld.data.navsim.roundtrip import round_trip
+
+    report = round_trip(200, profile="tiny")
+    a = report["agreement"]
+    for key in EXACT:
+        assert a[key]["max"] < 1e-5, (key, a[key])
+    assert a["scene.drivable"]["mean"] < 1e-4 and a["scene.drivable"]["max"] < 1e-3
+    assert a["scene.route_valid"]["max"] <= 0.01  # at most 2 of 200 route points at the ends
+    assert a["targets.bev_semantic"]["mean"] < 5e-4 and a["targets.bev_semantic"]["max"] < 0.02
+    assert a["targets.future_bev_semantic"]["mean"] < 5e-4
+    assert a["scene.expert_future_m"]["max"] < 0.25 and a["scene.ego_past_m"]["max"] < 0.25
+    assert a["scene.oncoming_not_covered"]["max"] < 0.01  # the world's oncoming lanes lie off the route
+    sensors = round_trip(8, profile="tiny", sensors=True)["agreement"]
+    assert sensors["features.lidar"]["max"] == 0.0  # the same points, binned the same way
+    assert sensors["features.camera"]["max"] < 0.005  # scaled to 1920 x 1080 and back, JPEG quality 95

@@ -42,7 +42,7 @@ import shapely
 
 from ..profiles import CROP_ROWS, NATIVE_H, NATIVE_W
 from ..sensors.camera import views
-from ..world.generator import AGENT_CLASSES, SensorRig, EmbeddedWorld
+from ..world.generator import AGENT_CLASSES, EmbeddedWorld, SensorRig
 from ..world.traffic import K_NOW
 from . import maps
 from .pcd import write_pcd

@@ -76,3 +76,56 @@ def compare(world: dict, navsim: dict) -> dict[str, float]:
         if key in wf and key in nf:
             out[f"features.{key}"] = float(np.abs(wf[key] - nf[key]).mean())
     return out
+
+
+_JOB: dict = {}
+
+
+def _compare_one(i: int) -> dict[str, float]:
+    world, dataset, split = _JOB["world"], _JOB["dataset"], _JOB["split"]
+    navsim, original = dataset.sample(i), world.sample(split, i)
+    if navsim["meta"]["token"] != original["meta"]["token"]:
+        raise AssertionError(f"round trip: sample {i} reads back as token {navsim['meta']['token']}")
+    return compare(original, navsim)
+
+
+def round_trip(n: int, split: str = "val", profile: str = "tiny", sensors: bool = False, root=None,
+               seed: int = 0, workers: int = 2) -> dict:
+    """Export the first ``n`` samples of ``split`` and read them back: per key the mean, 99th percentile and
+    maximum of :func:`compare` over the samples, with the export and read times (``workers`` processes
+    read and compare)."""
+    import multiprocessing as mp
+    import shutil
+    import tempfile
+    import time
+    from pathlib import Path
+
+    from ..world import EmbeddedWorld, WorldConfig
+    from .export import export_world
+    from .source import NavsimSource
+
+    world = EmbeddedWorld(WorldConfig(seed=seed), profile, sensors=sensors)
+    target = Path(root) if root else Path(tempfile.mkdtemp(prefix="navsim-roundtrip-"))
+    try:
+        t0 = time.perf_counter()
+        export_world(world, split, range(n), target, sensors=sensors)
+        t1 = time.perf_counter()
+        source = NavsimSource({split: {"logs": split, "tokens": str(target / "tokens.yaml")}}, profile=profile,
+                              sensors=sensors, data_root=str(target), maps_root=str(target / "maps"))
+        _JOB.update(world=world, dataset=source.dataset(split), split=split)
+        if workers > 1:
+            with mp.get_context("fork").Pool(workers) as pool:
+                rows = pool.map(_compare_one, range(n), chunksize=max(1, n // (4 * workers)))
+        else:
+            rows = [_compare_one(i) for i in range(n)]
+        t2 = time.perf_counter()
+    finally:
+        if root is None:
+            shutil.rmtree(target, ignore_errors=True)
+    keys = sorted({k for r in rows for k in r})
+    stats = {}
+    for key in keys:
+        v = np.array([r[key] for r in rows if key in r])
+        stats[key] = {"mean": float(v.mean()), "p99": float(np.percentile(v, 99)), "max": float(v.max())}
+    return {"samples": n, "split": split, "profile": profile, "sensors": sensors, "export_s": round(t1 - t0, 1),
+            "read_and_compare_s": round(t2 - t1, 1), "agreement": stats}
