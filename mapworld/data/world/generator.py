@@ -140,7 +140,6 @@ class EmbeddedWorld:
             agents = replace(agents, boxes=np.concatenate([rigid_poses(agents.boxes[..., :3], tf),
                                                            agents.boxes[..., 3:]], -1))
         evaluation = split != "train"
-        m = plan.scene.roadmap
         origin = ego[K_NOW]
         speed, accel = roll.v[0], roll.a[0]
 
