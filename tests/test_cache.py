@@ -102,3 +102,55 @@ def test_cli_builds_a_cache(tmp_path):
                           str(tmp_path / "x"), "--groups", "features,pixels"], capture_output=True, text=True)
     assert res.returncode == 2 and "unknown group 'pixels'" in res.stderr
     assert np.isfinite(summary["bytes_per_sample"])
+
+
+def _rank_reads(rank, port, directory, queue):
+    import torch
+    import torch.distributed as dist
+
+    torch.set_num_threads(1)
+    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=2)
+    config = WorldConfig(train_size=22)
+    module = DrivingDataModule(WorldSource(config, "tiny", sensors=False, cache={"train": directory}), batch_size=4,
+                               seed=3)
+    loader = module.train_dataloader()
+    indices = list(loader.sampler)
+    tokens = [t for batch in loader for t in batch["meta"]["token"]]
+    queue.put((rank, indices, tokens, loader.dataset.opened_shards(), loader.sampler.own_shards()))
+    dist.destroy_process_group()
+
+
+def test_ddp_ranks_read_their_own_cache_shards(tmp_path):
+    """A real 2-process gloo group: each rank's training loader reads only the shards dealt to it, both
+    yield equally many samples, and together they cover the split."""
+    import multiprocessing as mp
+    import socket
+
+    from mapworld.data.world import EmbeddedWorld
+
+    config = WorldConfig(train_size=22)
+    source = WorldSource(config, "tiny", sensors=False)
+    write_cache(source.generator, source.cache_spec("train", shard_size=4), tmp_path / "train", workers=1,
+                progress=False)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    procs = [ctx.Process(target=_rank_reads, args=(r, port, str(tmp_path / "train"), queue)) for r in range(2)]
+    for p in procs:
+        p.start()
+    got = {r: rest for r, *rest in (queue.get(timeout=180) for _ in procs)}
+    for p in procs:
+        p.join(timeout=60)
+    shards = [(a, min(4, 22 - a)) for a in range(0, 22, 4)]  # 6 shards, the last of 2
+    owned = [set(got[r][3]) for r in range(2)]
+    assert owned[0].isdisjoint(owned[1]) and owned[0] | owned[1] == set(range(6))
+    for r in range(2):
+        indices, tokens, opened, own = got[r]
+        assert set(opened) == set(own)  # nothing else was opened on this rank
+        assert {i for i in indices} <= {i for s in own for i in range(shards[s][0], sum(shards[s]))}
+        assert len(indices) == len(tokens) == 12  # 3 shards' worth of 4 on both ranks (one pads by repeating)
+    world = EmbeddedWorld(config, "tiny")
+    seen = {t for r in range(2) for t in got[r][1]}
+    assert seen == {world.token("train", i) for i in range(22)}  # every sample, each epoch

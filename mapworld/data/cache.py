@@ -326,6 +326,13 @@ class CachedDataset(Dataset):
     def __len__(self) -> int:
         return self.spec.size
 
+    def shard_ranges(self) -> list[tuple[int, int]]:
+        """(first sample, count) of every shard, for samplers that keep each rank on its own shards."""
+        return [(e["first"], e["count"]) for e in self.shards]
+
+    def opened_shards(self) -> list[int]:
+        return sorted(self._open)
+
     def open_shards(self) -> None:
         """Open (and verify) every shard now instead of on first read."""
         for s in range(len(self.shards)):

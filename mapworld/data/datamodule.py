@@ -152,6 +152,44 @@ class EpochPermutation(torch.utils.data.Sampler):
         return iter(order[skip:].tolist())
 
 
+class ShardedEpochSampler(torch.utils.data.DistributedSampler):
+    """Training order under DDP over a feature cache: each rank reads only its own shards.
+
+    Every epoch the shards are permuted from ``(seed, epoch)`` and dealt round-robin to the
+    ranks; each rank permutes the samples of its shards. Ranks must yield equally many
+    samples: each yields ceil(shards / ranks) shards' worth, repeating its own first samples
+    where it was dealt fewer (as DistributedSampler pads), so every sample is seen each epoch
+    and at most one shard per rank is repeated. Being a DistributedSampler, Lightning leaves it in
+    place. ``skip`` resumes mid-epoch as :class:`EpochPermutation`'s does.
+    """
+
+    def __init__(self, shard_ranges: list[tuple[int, int]], seed: int, num_replicas: int, rank: int):
+        self.shard_ranges = [(int(a), int(n)) for a, n in shard_ranges]
+        self.size = sum(n for _, n in self.shard_ranges)
+        self.num_replicas, self.rank, self.seed, self.epoch, self.skip = num_replicas, rank, seed, 0, 0
+        self.shuffle, self.drop_last = True, False
+        # the most any rank can be dealt (ceil(shards / ranks) full shards), the same every epoch
+        self.num_samples = -(-len(self.shard_ranges) // num_replicas) * max((n for _, n in self.shard_ranges), default=0)
+        self.total_size = self.num_samples * num_replicas
+
+    def __len__(self) -> int:
+        return self.num_samples
+
+    def own_shards(self) -> list[int]:
+        g = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
+        order = torch.randperm(len(self.shard_ranges), generator=g).tolist()
+        return order[self.rank::self.num_replicas]
+
+    def __iter__(self):
+        g = torch.Generator().manual_seed((self.seed * 100_003 + self.epoch) * 64 + self.rank + 1)
+        mine = [i for s in self.own_shards() for i in range(self.shard_ranges[s][0], sum(self.shard_ranges[s]))]
+        order = [mine[j] for j in torch.randperm(len(mine), generator=g).tolist()] if mine else []
+        while order and len(order) < self.num_samples:
+            order += order[: self.num_samples - len(order)]
+        skip, self.skip = self.skip, 0
+        return iter(order[skip:self.num_samples])
+
+
 class ResumableLoader(DataLoader):
     """A DataLoader whose position in the epoch is saved in checkpoints (Lightning calls
     ``state_dict`` / ``load_state_dict`` on loaders that have them)."""
@@ -161,7 +199,7 @@ class ResumableLoader(DataLoader):
         self._yielded = 0
 
     def __iter__(self):
-        self._yielded = self.sampler.skip // self.batch_size if isinstance(self.sampler, EpochPermutation) else 0
+        self._yielded = self.sampler.skip // self.batch_size if hasattr(self.sampler, "skip") else 0
         for batch in super().__iter__():
             self._yielded += 1
             yield batch
@@ -171,7 +209,7 @@ class ResumableLoader(DataLoader):
         return {"epoch": epoch, "samples": self._yielded * self.batch_size}
 
     def load_state_dict(self, state: dict) -> None:
-        if isinstance(self.sampler, EpochPermutation):
+        if hasattr(self.sampler, "skip"):
             self.sampler.epoch, self.sampler.skip = int(state["epoch"]), int(state["samples"])
 
 
@@ -213,10 +251,14 @@ class DrivingDataModule(L.LightningDataModule):
     def _loader(self, stage: str, shuffle: bool) -> DataLoader:
         dataset = self.dataset(stage)
         sampler = None
-        if shuffle:
+        distributed = torch.distributed.is_available() and torch.distributed.is_initialized() \
+            and torch.distributed.get_world_size() > 1
+        if shuffle and distributed and hasattr(dataset, "shard_ranges"):
+            sampler = ShardedEpochSampler(dataset.shard_ranges(), self.seed, torch.distributed.get_world_size(),
+                                          torch.distributed.get_rank())
+        elif shuffle:
             sampler = EpochPermutation(len(dataset), self.seed)
-        elif torch.distributed.is_available() and torch.distributed.is_initialized() \
-                and torch.distributed.get_world_size() > 1:
+        elif distributed:
             # evaluation shards without padding, so no scene is scored twice (Lightning's
             # DistributedSampler would repeat samples to even out the ranks); Lightning leaves a
             # DistributedSampler subclass in place
