@@ -59,7 +59,7 @@ def _bench(args: argparse.Namespace) -> None:
         from .data.navsim.roundtrip import round_trip
 
         print_result(round_trip(args.n, split=args.split if args.split != "test" else "val", profile=args.profile,
-                                sensors=not args.no_sensors, seed=args.seed))
+                                sensors=not args.no_sensors, seed=args.seed, scores=True))
     elif args.what == "train":
         if not args.config:
             raise ValueError("bench train: --config zoo/<model>.yaml is required")

@@ -81,19 +81,42 @@ def compare(world: dict, navsim: dict) -> dict[str, float]:
 _JOB: dict = {}
 
 
+def scores_of(sample: dict) -> dict[str, float]:
+    """PDMS and EPDMS of the logged expert and of constant velocity on one sample (the metric suite)."""
+    import torch
+
+    from ...metrics.scorer import score_plans
+    from ...models import create_model
+    from ..contract import collate, to_torch
+
+    batch = collate([to_torch(sample)])
+    out = {}
+    with torch.no_grad():
+        for name in ("human", "constant_velocity"):
+            plan = create_model(name).plan(batch)["trajectory"]
+            s = score_plans(plan, batch["scene"])
+            out[f"{name}.pdms"], out[f"{name}.epdms"] = float(s["pdms"][0]), float(s["epdms"][0])
+    return out
+
+
 def _compare_one(i: int) -> dict[str, float]:
     world, dataset, split = _JOB["world"], _JOB["dataset"], _JOB["split"]
     navsim, original = dataset.sample(i), world.sample(split, i)
     if navsim["meta"]["token"] != original["meta"]["token"]:
         raise AssertionError(f"round trip: sample {i} reads back as token {navsim['meta']['token']}")
-    return compare(original, navsim)
+    out = compare(original, navsim)
+    if _JOB["scores"]:
+        a, b = scores_of(original), scores_of(navsim)
+        out.update({f"score.{k}_abs_diff": abs(a[k] - b[k]) for k in a})
+        out.update({f"score.{k}_world": a[k] for k in a}, **{f"score.{k}_navsim": b[k] for k in b})
+    return out
 
 
 def round_trip(n: int, split: str = "val", profile: str = "tiny", sensors: bool = False, root=None,
-               seed: int = 0, workers: int = 2) -> dict:
+               seed: int = 0, workers: int = 2, scores: bool = False) -> dict:
     """Export the first ``n`` samples of ``split`` and read them back: per key the mean, 99th percentile and
     maximum of :func:`compare` over the samples, with the export and read times (``workers`` processes
-    read and compare)."""
+    read and compare); ``scores`` adds the PDMS / EPDMS of two reference plans scored on both sides."""
     import multiprocessing as mp
     import shutil
     import tempfile
@@ -112,7 +135,7 @@ def round_trip(n: int, split: str = "val", profile: str = "tiny", sensors: bool 
         t1 = time.perf_counter()
         source = NavsimSource({split: {"logs": split, "tokens": str(target / "tokens.yaml")}}, profile=profile,
                               sensors=sensors, data_root=str(target), maps_root=str(target / "maps"))
-        _JOB.update(world=world, dataset=source.dataset(split), split=split)
+        _JOB.update(world=world, dataset=source.dataset(split), split=split, scores=scores)
         if workers > 1:
             with mp.get_context("fork").Pool(workers) as pool:
                 rows = pool.map(_compare_one, range(n), chunksize=max(1, n // (4 * workers)))
