@@ -253,7 +253,14 @@ def _leaderboard(args: argparse.Namespace) -> None:
     from .leaderboard import load_plan, run
 
     plan = load_plan(args.config, quick=args.quick, results=args.results)
-    records = run(plan, only=args.only)
+    if args.rehash:
+        from .leaderboard import rehash_records
+
+        changed = rehash_records(plan.results)
+        print(f"leaderboard: {len(changed)} record(s) moved to the content hash")
+        records = run(plan, only=[])  # tabulate again with the new hashes
+    else:
+        records = run(plan, only=args.only)
     failed = [r for r in records if r["status"] == "failed"]
     pending = [r for r in records if r["status"] == "pending"]
     print(f"leaderboard: {len(records) - len(failed) - len(pending)} runs done, {len(failed)} failed, "
@@ -386,6 +393,9 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument("--config", default="configs/leaderboard.yaml")
     lb.add_argument("--quick", action="store_true", help="the config's quick section: one seed, short runs")
     lb.add_argument("--results", default=None, help="results folder (default: the config's)")
+    lb.add_argument("--rehash", action="store_true",
+                    help="move records written with the old byte hash of their configs to the content hash "
+                         "where git shows the same configs, then tabulate")
     lb.add_argument("--only", nargs="+", metavar="ENTRY", help="run just these entries now; tabulate the others "
                     "from their records (a resumable piece of a long leaderboard)")
     lb.set_defaults(func=_leaderboard)

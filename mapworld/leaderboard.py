@@ -116,11 +116,58 @@ def load_plan(path: str, quick: bool = False, results: str | None = None) -> Pla
 
 
 def files_hash(paths: list[str]) -> str:
-    """sha256 (16 hex digits) over the bytes of the config files, in order."""
+    """sha256 (16 hex digits) over what the files say, in order: a YAML config's parsed content (so
+    comments and layout do not count), any other file's bytes (a checkpoint)."""
     h = hashlib.sha256()
     for p in paths:
-        h.update(Path(p).read_bytes())
+        h.update(_content(Path(p).read_bytes(), str(p)))
     return h.hexdigest()[:16]
+
+
+def _content(data: bytes, name: str) -> bytes:
+    if not name.endswith((".yaml", ".yml")):
+        return data
+    from omegaconf import OmegaConf
+
+    parsed = OmegaConf.to_container(OmegaConf.create(data.decode()), resolve=False)
+    return json.dumps(parsed, sort_keys=True).encode()
+
+
+def bytes_hash(blobs: list[bytes]) -> str:
+    """The hash records written before content hashing hold: sha256 over the files' bytes."""
+    h = hashlib.sha256()
+    for b in blobs:
+        h.update(b)
+    return h.hexdigest()[:16]
+
+
+def rehash_records(results: Path) -> list[str]:
+    """Move records written with the byte hash to the content hash, where that is provably the same run.
+
+    A record qualifies if today's files, or its configs at its recorded commit (``git show``), have the
+    byte hash it holds, and say the same as today's files; its ``config_hash`` is replaced (the byte hash is kept
+    as ``config_hash_bytes``). Returns the records changed; others are left as they are."""
+    changed = []
+    for path in sorted(Path(results).glob("runs/*/seed_*/" + RECORD)):
+        record = json.loads(path.read_text())
+        files = record["configs"] + ([record["given_ckpt"]] if record.get("given_ckpt") else [])
+        if record.get("config_hash") == files_hash(files):
+            continue
+        today = [Path(f).read_bytes() for f in files]
+        if bytes_hash(today) == record.get("config_hash"):
+            old = today  # today's files are byte for byte the ones it ran with
+        else:
+            try:
+                old = [subprocess.run(["git", "show", f"{record['commit']}:{f}"], capture_output=True,
+                                      check=True).stdout for f in files]
+            except (OSError, subprocess.CalledProcessError):
+                continue
+        same = all(_content(o, f) == _content(t, f) for o, t, f in zip(old, today, files, strict=True))
+        if bytes_hash(old) == record.get("config_hash") and same:
+            record["config_hash_bytes"], record["config_hash"] = record["config_hash"], files_hash(files)
+            _write_json(path, record)
+            changed.append(str(path))
+    return changed
 
 
 def _write_json(path: Path, value) -> None:

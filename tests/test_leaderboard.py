@@ -159,3 +159,29 @@ def test_ablation_rows_go_to_their_tables_and_the_best_value_is_marked():
     main, ablation = md.split("## Ablation `tab:noise`")
     assert "| tf |" in main and "| base |" not in main.split("## Open loop")[0]
     assert "**0.800 +- 0.010**" in ablation and "| base | 0.700 +- 0.010" in ablation
+
+
+def test_config_hash_reads_content_and_old_records_move_to_it(tmp_path, monkeypatch):
+    import json
+
+    from mapworld.leaderboard import bytes_hash, files_hash, rehash_records
+
+    monkeypatch.chdir(tmp_path)
+    cfg = tmp_path / "a.yaml"
+    cfg.write_text("model:\n  lr: 0.001\n")
+    before = files_hash(["a.yaml"])
+    cfg.write_text("# a comment\nmodel:\n    lr: 0.001  # the same value\n")
+    assert files_hash(["a.yaml"]) == before  # comments and layout do not count
+    cfg.write_text("model:\n  lr: 0.002\n")
+    assert files_hash(["a.yaml"]) != before
+    run = tmp_path / "results" / "runs" / "x" / "seed_0"
+    run.mkdir(parents=True)
+    record = {"configs": ["a.yaml"], "config_hash": bytes_hash([cfg.read_bytes()]), "commit": "unknown"}
+    (run / "record.json").write_text(json.dumps(record))
+    other = tmp_path / "results" / "runs" / "y" / "seed_0"
+    other.mkdir(parents=True)
+    (other / "record.json").write_text(json.dumps({**record, "config_hash": "0123456789abcdef"}))
+    assert rehash_records(tmp_path / "results") == [str(run / "record.json")]
+    moved = json.loads((run / "record.json").read_text())
+    assert moved["config_hash"] == files_hash(["a.yaml"]) and moved["config_hash_bytes"] == record["config_hash"]
+    assert json.loads((other / "record.json").read_text())["config_hash"] == "0123456789abcdef"  # unproven: kept
