@@ -213,7 +213,7 @@ class NavsimDataset(Dataset):
         self.refs = source.scenes(split)
         self.spec = source.spec(split)
         self.sensors = source.sensors if sensors is None else sensors
-        self.future_sensors = self.sensors and source.future_sensors
+        self.future_sensors = self.sensors and source.future_sensors and self.spec.annotated  # no future in test logs
         self.evaluation = source.is_evaluation(split)
         self.groups = groups
         self._logs: OrderedDict[Path, list[dict]] = OrderedDict()
