@@ -43,6 +43,7 @@ import shapely
 from ..profiles import CROP_ROWS, NATIVE_H, NATIVE_W
 from ..sensors.camera import views
 from ..world.generator import AGENT_CLASSES, EmbeddedWorld, SensorRig
+from ..world.geometry import to_local
 from ..world.traffic import K_NOW
 from . import maps
 from .pcd import write_pcd
@@ -169,12 +170,6 @@ def _quaternion(yaw: float) -> list[float]:
     return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
 
 
-def _local(xy: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    d = xy - pose[:2]
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
-
-
 def camera_images(stitched: np.ndarray, profile) -> list[np.ndarray]:
     """Native 1920 x 1080 RGB images of L0, F0, R0 whose TransFuser crops resize back to ``stitched``."""
     out, x = [], 0
@@ -244,7 +239,7 @@ def export_sample(world: EmbeddedWorld, split: str, index: int, root: Path, log_
         valid = agents.valid[k]
         idx = np.flatnonzero(valid)
         b = agents.boxes[k, idx]
-        local = _local(b[:, :2], ego[k])
+        local = to_local(b[:, :2], ego[k])
         names = np.array([AGENT_CLASSES[c] for c in agents.cls[idx]], dtype="<U16")
         heading = b[:, 2] - ego[k, 2]
         speed = agents.speed[k, idx]

@@ -17,14 +17,13 @@ import shapely
 from ..profiles import CROP_ROWS, CROP_SIDE_COLS, SensorProfile
 from ..sensors.lidar import lidar_histogram
 from ..world import raster
+from ..world.generator import nearest_vehicle_targets
 from ..world.geometry import poses_to_local, to_local
 from . import maps
 from .logs import NavsimDataError, global_pose
 from .pcd import read_pcd
 
 NUM_TRAJECTORY = 8  # TrajectorySampling(time_horizon=4, interval_length=0.5)
-NUM_TARGET_AGENTS = 30  # TransfuserConfig.num_bounding_boxes
-AGENT_RANGE = 32.0  # lidar_min/max_x/y
 BEV_RADIUS = 32.0  # TransfuserConfig.bev_radius: get_proximal_map_objects square half-side
 # BEV classes 4-6 (TransfuserConfig.bev_semantic_classes): annotation names per label
 BOX_CLASSES = ((4, ("czone_sign", "barrier", "traffic_cone", "generic_object")), (5, ("vehicle",)),
@@ -101,19 +100,17 @@ def annotation_boxes(frame: dict) -> tuple[np.ndarray, np.ndarray]:
 def agent_targets(frame: dict) -> dict[str, np.ndarray]:
     """``agent_states`` (30, 5) / ``agent_labels`` (30,): vehicles within +-32 m, nearest first."""
     boxes, names = annotation_boxes(frame)
-    keep = (names == "vehicle") & (np.abs(boxes[:, 0]) <= AGENT_RANGE) & (np.abs(boxes[:, 1]) <= AGENT_RANGE)
-    boxes = boxes[keep]
-    order = np.argsort(np.hypot(boxes[:, 0], boxes[:, 1]), kind="stable")[:NUM_TARGET_AGENTS]
-    states = np.zeros((NUM_TARGET_AGENTS, 5), np.float32)
-    labels = np.zeros(NUM_TARGET_AGENTS, bool)
-    states[: len(order)] = boxes[order]
-    labels[: len(order)] = True
-    return {"agent_states": states, "agent_labels": labels}
+    return nearest_vehicle_targets(boxes[names == "vehicle"])
 
 
-def _bev_grid(profile: SensorProfile) -> raster.Grid:
-    x0, _, y0, _ = profile.bev_extent
-    return raster.Grid(x0=x0, y0=y0, height=profile.bev_height, width=profile.bev_width, res=profile.bev_resolution)
+def boxes_to_global(boxes: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Boxes (N, 5) in the ego frame of global ``pose`` -> the map frame (heading added, not wrapped)."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    out = boxes.copy()
+    out[:, 0] = pose[0] + c * boxes[:, 0] - s * boxes[:, 1]
+    out[:, 1] = pose[1] + s * boxes[:, 0] + c * boxes[:, 1]
+    out[:, 2] = boxes[:, 2] + pose[2]
+    return out
 
 
 def _local_rings(geometries, origin: np.ndarray, grid: raster.Grid) -> list[np.ndarray]:
@@ -124,7 +121,7 @@ def bev_map_layers(nuplan_map: maps.NuPlanMap, pose: np.ndarray, profile: Sensor
     """BEV classes 1-3 (H, W) uint8 around the global rear-axle ``pose``: road = LANE and INTERSECTION
     polygons, walkways, centerline = the baseline paths of the LANEs and LANE_CONNECTORs found
     (2 px at 0.25 m). Objects are those of the +-32 m axis-aligned square (``get_proximal_map_objects``)."""
-    grid = _bev_grid(profile)
+    grid = raster.bev_grid(profile)
     canvas = np.zeros((profile.bev_height, profile.bev_width), np.uint8)
     x, y = float(pose[0]), float(pose[1])
     lanes, inter, walk = (nuplan_map.layer(n) for n in (maps.LANE, maps.INTERSECTION, maps.WALKWAYS))
@@ -157,14 +154,11 @@ def bev_semantic(map_layers: np.ndarray, frame: dict, profile: SensorProfile, or
     Boxes are in ``frame``'s ego frame; with ``origin_frame`` they are moved into that frame's
     (the future BEV targets keep the current frame)."""
     canvas = map_layers.copy()
-    grid = _bev_grid(profile)
+    grid = raster.bev_grid(profile)
     boxes, names = annotation_boxes(frame)
     if origin_frame is not None and len(boxes):
-        pose, origin = global_pose(frame), global_pose(origin_frame)
-        c, s = np.cos(pose[2]), np.sin(pose[2])
-        world = np.stack([pose[0] + c * boxes[:, 0] - s * boxes[:, 1], pose[1] + s * boxes[:, 0] + c * boxes[:, 1],
-                          boxes[:, 2] + pose[2]], 1)
-        boxes = np.concatenate([poses_to_local(world, origin), boxes[:, 3:]], 1)
+        world = boxes_to_global(boxes, global_pose(frame))
+        boxes = np.concatenate([poses_to_local(world[:, :3], global_pose(origin_frame)), boxes[:, 3:]], 1)
     for label, classes in BOX_CLASSES:
         raster.fill_boxes(canvas, grid, boxes[np.isin(names, classes)], label)
     return canvas.astype(np.int64)

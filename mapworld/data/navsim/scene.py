@@ -28,7 +28,7 @@ from ..world import expert, raster
 from ..world.generator import AGENT_CLASSES, HORIZON_STEPS, MAX_LIGHTS, PAST_STEPS, SCENE_GRID, route_points
 from ..world.geometry import poses_to_local, to_local, wrap_angle
 from . import maps
-from .features import annotation_boxes
+from .features import annotation_boxes, boxes_to_global
 from .logs import FRAME_INTERVAL_S, global_pose
 
 DT = 0.1
@@ -45,12 +45,7 @@ MOVING_SPEED = 0.05  # m/s
 def frame_boxes_global(frame: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(N, 5) global boxes, names, track tokens and speeds (m/s) of one annotated frame."""
     boxes, names = annotation_boxes(frame)
-    pose = global_pose(frame)
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    world = boxes.copy()
-    world[:, 0] = pose[0] + c * boxes[:, 0] - s * boxes[:, 1]
-    world[:, 1] = pose[1] + s * boxes[:, 0] + c * boxes[:, 1]
-    world[:, 2] = boxes[:, 2] + pose[2]
+    world = boxes_to_global(boxes, global_pose(frame))
     velocity = np.asarray(frame["anns"]["gt_velocity_3d"], np.float64).reshape(-1, 3)
     tracks = np.asarray(frame["anns"]["track_tokens"]).astype(str).reshape(-1)
     return world, names, tracks, np.hypot(velocity[:, 0], velocity[:, 1])
@@ -114,7 +109,8 @@ def _baseline(nuplan_map: maps.NuPlanMap, column: str, fid: str) -> np.ndarray |
     return shapely.get_coordinates(paths.geometry[hits[0]]) if len(hits) else None
 
 
-def route_centerline(nuplan_map: maps.NuPlanMap, roadblock_ids: list[str], pose: np.ndarray) -> np.ndarray | None:
+def route_centerline(nuplan_map: maps.NuPlanMap, roadblock_ids: list[str], pose: np.ndarray,
+                     route: tuple[list[str], list[str]] | None = None) -> np.ndarray | None:
     """Global centerline (N, 2) of the route from the ego's lane, or None without a route lane.
 
     PDM-Closed's ``_get_starting_lane`` picks the on-route lane (or connector) under the ego
@@ -124,7 +120,7 @@ def route_centerline(nuplan_map: maps.NuPlanMap, roadblock_ids: list[str], pose:
     ``exit_lane_fid`` = lane -> its ``entry_lane_fid``) until :data:`ROUTE_LENGTH` m or the route ends,
     and likewise backwards for :data:`ROUTE_BEHIND` m (``scene.route`` starts 20 m behind the ego).
     """
-    lane_ids, conn_ids = route_lanes(nuplan_map, roadblock_ids)
+    lane_ids, conn_ids = route or route_lanes(nuplan_map, roadblock_ids)
     where = str(nuplan_map.path)
     lanes, connectors = nuplan_map.layer(maps.LANE), nuplan_map.layer(maps.LANE_CONNECTOR)
     conn_polys = nuplan_map.layer(maps.LANE_CONNECTOR_POLYGON)
@@ -231,7 +227,7 @@ def map_context(nuplan_map: maps.NuPlanMap, frames: list[dict], h: int,
         red = {str(int(c)) if not isinstance(c, str) else c for c, is_red in frames[k]["traffic_lights"] if is_red}
         for i, conn in enumerate(lit):
             light_red[i, t] = conn in red
-    line = route_centerline(nuplan_map, roadblocks, origin)
+    line = route_centerline(nuplan_map, roadblocks, origin, (route_lane_ids, route_conn_ids))
     if line is None:
         route, route_valid = np.zeros((200, 3), np.float32), np.zeros(200, bool)
     else:

@@ -247,23 +247,13 @@ class EmbeddedWorld:
     # -- targets ------------------------------------------------------------------------------
     @staticmethod
     def agent_targets(agents: Agents, k: int, origin: np.ndarray) -> dict:
-        """NAVSIM TransFuser ``agent_states`` (30, 5) and ``agent_labels`` (30,): nearest vehicles in +-32 m."""
+        """NAVSIM TransFuser ``agent_states`` (30, 5) and ``agent_labels`` (30,) at step ``k``."""
         b = agents.boxes[k]
-        sel = (agents.cls == 1) & agents.valid[k]
         local = np.concatenate([to_local(b[:, :2], origin), wrap_angle(b[:, 2:3] - origin[2]), b[:, 3:5]], -1)
-        sel &= (np.abs(local[:, 0]) <= AGENT_RANGE) & (np.abs(local[:, 1]) <= AGENT_RANGE)
-        local = local[sel]
-        order = np.argsort(np.hypot(local[:, 0], local[:, 1]), kind="stable")[:NUM_TARGET_AGENTS]
-        states = np.zeros((NUM_TARGET_AGENTS, 5), np.float32)
-        labels = np.zeros(NUM_TARGET_AGENTS, bool)
-        states[: len(order)] = local[order]
-        labels[: len(order)] = True
-        return {"agent_states": states, "agent_labels": labels}
+        return nearest_vehicle_targets(local[(agents.cls == 1) & agents.valid[k]])
 
     def _bev_grid(self) -> raster.Grid:
-        p = self.profile
-        x0, _, y0, _ = p.bev_extent
-        return raster.Grid(x0=x0, y0=y0, height=p.bev_height, width=p.bev_width, res=p.bev_resolution)
+        return raster.bev_grid(self.profile)
 
     def bev_map_layers(self, plan: Plan, origin: np.ndarray) -> np.ndarray:
         """Classes 1-3 of NAVSIM's BEV map (road, walkways, centerline): the static part."""
@@ -385,6 +375,19 @@ class SensorRig:
         image, points = self.raw(k, rng)
         return {"camera": sensors.camera_feature(image),
                 "lidar": sensors.lidar_histogram(points, self.profile.lidar_pixels_per_meter)}
+
+
+def nearest_vehicle_targets(vehicles_local: np.ndarray) -> dict[str, np.ndarray]:
+    """NAVSIM TransFuser's ``agent_states`` (30, 5) / ``agent_labels`` (30,) from vehicle boxes (N, 5) in the
+    ego frame: those within +-32 m on both axes, nearest first, zero-padded."""
+    keep = (np.abs(vehicles_local[:, 0]) <= AGENT_RANGE) & (np.abs(vehicles_local[:, 1]) <= AGENT_RANGE)
+    near = vehicles_local[keep]
+    order = np.argsort(np.hypot(near[:, 0], near[:, 1]), kind="stable")[:NUM_TARGET_AGENTS]
+    states = np.zeros((NUM_TARGET_AGENTS, 5), np.float32)
+    labels = np.zeros(NUM_TARGET_AGENTS, bool)
+    states[: len(order)] = near[order]
+    labels[: len(order)] = True
+    return {"agent_states": states, "agent_labels": labels}
 
 
 def _as_poses(points: np.ndarray) -> np.ndarray:

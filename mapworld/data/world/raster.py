@@ -39,6 +39,12 @@ class Grid:
         return np.clip(pts, -(2**28), 2**28).astype(np.int32)
 
 
+def bev_grid(profile) -> Grid:
+    """The BEV semantic target's grid of a sensor profile (forward half, ego at row 0, column W / 2)."""
+    x0, _, y0, _ = profile.bev_extent
+    return Grid(x0=x0, y0=y0, height=profile.bev_height, width=profile.bev_width, res=profile.bev_resolution)
+
+
 def polygon_rings(polys) -> list[np.ndarray]:
     """Exterior rings (N, 2) of polygons / multipolygons."""
     out = []
