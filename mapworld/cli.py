@@ -109,7 +109,8 @@ def _data(args: argparse.Namespace) -> None:
             raise ValueError(f"--groups: unknown group {unknown[0]!r}; choose from features, targets, scene, meta")
         spec = source.cache_spec(args.split, groups=groups + (() if "meta" in groups else ("meta",)),
                                  shard_size=args.shard_size)
-        sampler = getattr(source, "generator", source)  # the world's generator, or the source itself (NAVSIM)
+        # the world's generator, or a source's sampler that builds only the cached groups (NAVSIM)
+        sampler = source.generator if hasattr(source, "generator") else source.cache_sampler(spec.groups)
         index = write_cache(sampler, spec, args.to, workers=args.workers, progress=not args.quiet)
         print(json.dumps({"index": str(index), **verify_cache(args.to)}))
     else:

@@ -250,7 +250,7 @@ def test_navsim_feature_cache_reports_failed_tokens_and_resumes(navsim_root, tmp
     moved = lidar.with_suffix(".bak")
     lidar.rename(moved)
     with pytest.raises(CacheError, match=rf"1 sample\(s\) failed \(first: {victim.token}: .*point cloud missing"):
-        write_cache(src, spec, tmp_path / "cache", workers=2, progress=False)
+        write_cache(src.cache_sampler(spec.groups), spec, tmp_path / "cache", workers=2, progress=False)
     report = json.loads((tmp_path / "cache" / "failed.json").read_text())
     assert [f["token"] for f in report["failed"]] == [victim.token] and report["incomplete_shards"] == ["shard-00001"]
     assert sorted(p.name for p in (tmp_path / "cache" / "shards").iterdir()) == ["shard-00000", "shard-00002"]

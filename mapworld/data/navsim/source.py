@@ -111,7 +111,6 @@ class NavsimSource(DataSource):
             raise NavsimDataError(f"drivable_layers: {unknown[0]!r} is not a layer name")
         self.cache = dict(cache or {})
         self._scenes: dict[str, list[SceneRef]] = {}
-        self._datasets: dict[str, NavsimDataset] = {}
 
     def spec(self, split: str) -> SplitSpec:
         if split not in self.splits:
@@ -183,14 +182,10 @@ class NavsimSource(DataSource):
             rows.append(F.trajectory(logs[ref.log], ref.current))
         return np.stack(rows) if rows else np.zeros((0, 8, 3), np.float32)
 
-    def sample(self, split: str, index: int) -> dict:
-        """Sample ``index`` of ``split`` (numpy), what ``mapworld data cache`` writes."""
-        if split not in self._datasets:
-            self._datasets[split] = NavsimDataset(self, split)
-        return self._datasets[split].sample(index)
-
-    def token(self, split: str, index: int) -> str:
-        return self.scenes(split)[index].token
+    def cache_sampler(self, groups: tuple[str, ...]) -> CacheSampler:
+        """What ``mapworld data cache`` draws samples from: only ``groups`` are built (no scoring context
+        when the cache holds none)."""
+        return CacheSampler(self, tuple(groups))
 
     def cache_spec(self, split: str, groups: tuple[str, ...] = ("features", "targets", "meta"), shard_size: int = 256):
         from ..cache import CacheSpec
@@ -292,3 +287,18 @@ class NavsimDataset(Dataset):
     def __getitem__(self, index: int) -> dict:
         return to_torch(self.sample(index))
 
+
+class CacheSampler:
+    """``sample(split, i)`` / ``token(split, i)`` over a source's splits, building only ``groups``."""
+
+    def __init__(self, source: NavsimSource, groups: tuple[str, ...]):
+        self.source, self.groups = source, groups
+        self._datasets: dict[str, NavsimDataset] = {}
+
+    def sample(self, split: str, index: int) -> dict:
+        if split not in self._datasets:
+            self._datasets[split] = NavsimDataset(self.source, split, groups=self.groups)
+        return self._datasets[split].sample(index)
+
+    def token(self, split: str, index: int) -> str:
+        return self.source.scenes(split)[index].token
