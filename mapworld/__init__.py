@@ -9,4 +9,8 @@ def __getattr__(name: str):
         from . import models
 
         return getattr(models, name)
+    if name in ("load_pretrained", "list_pretrained", "get_pretrained_cfg"):
+        from . import hub
+
+        return getattr(hub, name)
     raise AttributeError(f"module 'mapworld' has no attribute {name!r}")

@@ -268,6 +268,48 @@ def _leaderboard(args: argparse.Namespace) -> None:
           f"{len(pending)} not run yet; tables in {plan.results}")
 
 
+def _export(args: argparse.Namespace) -> None:
+    import json
+
+    from .hub import export_release
+
+    cfg = export_release(args.ckpt, args.to, name=args.name, config=args.config, metrics=args.metrics,
+                         split=args.split)
+    print(json.dumps({"release": cfg.name, "to": str(args.to), "model": cfg.model, "split": cfg.split,
+                      "metrics": {k: cfg.metrics[k] for k in list(cfg.metrics)[:4]},
+                      "files": {f.name: f.sha256 for f in cfg.files}}))
+
+
+def _release(args: argparse.Namespace) -> None:
+    import json
+
+    from .hub import release_leaderboard
+
+    print(json.dumps(release_leaderboard(args.results, args.to, tag=args.tag)))
+
+
+def _download(args: argparse.Namespace) -> None:
+    import json
+
+    from .hub import download_release, hub_settings
+    from .hub.load import resolve
+    from .hub.pretrained import pretrained_cfgs
+
+    if args.list:
+        cfgs, problems = pretrained_cfgs()
+        for problem in problems:
+            print(f"mapworld download: {problem}", file=sys.stderr)
+        print(json.dumps({name: {"model": c.model, "pdms": c.metrics.get("pdms"), "split": c.split,
+                                 "sources": [str(s) for s in c.sources]} for name, c in sorted(cfgs.items())}))
+        return
+    if not args.name:
+        raise ValueError("download: give a release name (mapworld download --list shows them)")
+    cfg = resolve(args.name)
+    paths = download_release(cfg, args.to, progress=not args.quiet)
+    print(json.dumps({"release": cfg.name, "files": {n: str(p) for n, p in paths.items()},
+                      "cache": str(hub_settings().cache_dir)}))
+
+
 def _split_file_arguments(p: argparse.ArgumentParser) -> None:
     """The options of the commands that write a file per training split into the data cache."""
     p.add_argument("--data", action="append", metavar="CONFIG", help="the run's config(s), as given to fit")
@@ -390,6 +432,26 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--anchors", default=None, help="anchor file (default: the cache's file for the split)")
     r.add_argument("--chunk", type=int, default=16, help="samples scored together")
     r.set_defaults(func=_anchor_scores)
+    e = sub.add_parser("export", help="write a checkpoint as a release: safetensors weights, config, model card "
+                       "(docs/pretrained.md)")
+    e.add_argument("--ckpt", required=True, help="a checkpoint of mapworld fit (RUN/checkpoints/*.ckpt)")
+    e.add_argument("--to", required=True, metavar="DIR", help="release directory (index.json + one folder per release)")
+    e.add_argument("--name", help="<zoo entry>.<tag> (default: the entry and embedded / navsim from the data)")
+    e.add_argument("--config", help="the run's resolved config (default: RUN/config.yaml)")
+    e.add_argument("--metrics", help="summary.json of a test run of this checkpoint (default: its val score)")
+    e.add_argument("--split", help="the split --metrics was scored on (default: its stage)")
+    e.set_defaults(func=_export)
+    rl = sub.add_parser("release", help="the best run of every leaderboard entry as a release (docs/pretrained.md)")
+    rl.add_argument("--results", default="results/leaderboard", help="a leaderboard's results folder")
+    rl.add_argument("--to", required=True, metavar="DIR", help="release directory")
+    rl.add_argument("--tag", help="release tag (default: embedded / navsim from the data)")
+    rl.set_defaults(func=_release)
+    dl = sub.add_parser("download", help="fetch and verify a pretrained release into the cache (or --to DIR)")
+    dl.add_argument("name", nargs="?", help="<zoo entry>.<tag>, or a zoo entry for its first release")
+    dl.add_argument("--to", default=None, metavar="DIR", help="also copy the release's files to DIR/<name>/")
+    dl.add_argument("--list", action="store_true", help="list the releases the configured sources hold")
+    dl.add_argument("--quiet", action="store_true", help="no progress bar")
+    dl.set_defaults(func=_download)
     lb = sub.add_parser("leaderboard", help="train and test zoo entries over seeds; tables, plots (docs/leaderboard.md)")
     lb.add_argument("--config", default="configs/leaderboard.yaml")
     lb.add_argument("--quick", action="store_true", help="the config's quick section: one seed, short runs")
@@ -441,9 +503,22 @@ def lightning_cli(args: list[str], run: bool = True):
     from .models import PlannerModule
 
     class RunConfig(SaveConfigCallback):
-        """The resolved config beside the run; with wandb also in the run's synced files and its config."""
+        """The resolved config beside the run, with ``run.json`` (the command and the commit, which a
+        release's model card quotes); with wandb also in the run's synced files and its config."""
 
         def save_config(self, trainer, pl_module, stage: str) -> None:
+            import json
+            import shlex
+
+            from . import __version__
+            from .hub.release import RUN_INFO, source_commit
+
+            if trainer.log_dir:
+                info = {"command": "mapworld " + shlex.join(sys.argv[1:] if args is None else args),
+                        "commit": source_commit(), "mapworld": __version__, "stage": stage}
+                os.makedirs(trainer.log_dir, exist_ok=True)
+                with open(os.path.join(trainer.log_dir, RUN_INFO), "w") as f:
+                    json.dump(info, f, indent=1)
             if isinstance(trainer.logger, WandbLogger):
                 run = trainer.logger.experiment
                 self.parser.save(self.config, os.path.join(run.dir, self.config_filename), skip_none=False,
@@ -451,11 +526,17 @@ def lightning_cli(args: list[str], run: bool = True):
                 run.config.update(self.config.as_dict(), allow_val_change=True)
 
     class ZooCLI(LightningCLI):
+        release = None  # (release, its config, its weights) of --init_from / --ckpt_path pretrained:NAME
+
         def add_arguments_to_parser(self, parser) -> None:
             parser.set_defaults({"data": {"class_path": "mapworld.data.datamodule.DrivingDataModule"}})
             parser.add_argument("--recipe", choices=["zoo", "published"], default="zoo",
                                 help="zoo: the config's own schedule; published: the model's paper recipe "
                                      "(optimiser, epochs, backbones, batch from the devices; mapworld.models.recipes)")
+            parser.add_argument("--init_from", type=str | None, default=None,
+                                help="pretrained:NAME (or a release folder): start from a release's weights; in "
+                                     "fit the optimiser and the loop start afresh (fine-tuning). validate / test / "
+                                     "predict also take --ckpt_path pretrained:NAME (docs/pretrained.md)")
 
         def before_instantiate_classes(self) -> None:
             from .models.recipes import RecipeError, apply_published
@@ -471,11 +552,71 @@ def lightning_cli(args: list[str], run: bool = True):
                     self.parser.error(str(err))
                 print(summary or f"recipe: published: {config.get('model.class_path')} has no published recipe; "
                       "the config's settings stay")
+            self.release = self._resolve_release(config)
+
+        def _resolve_release(self, config):
+            """The release named by ``--init_from`` or ``--ckpt_path pretrained:NAME``, fetched and verified
+            before anything is built; a release of another model class stops the run here."""
+            from .hub import HubError
+            from .hub.load import PREFIX, argument_differences, release_config, release_weights, resolve
+
+            ckpt = config.get("ckpt_path")
+            if isinstance(ckpt, str) and ckpt.startswith(PREFIX):
+                if self.subcommand == "fit":
+                    self.parser.error(f"fit --ckpt_path {ckpt}: ckpt_path resumes the optimiser and loop state, which "
+                                      f"a release (weights only) does not have; use --init_from {ckpt}")
+                if config.get("init_from"):
+                    self.parser.error("give either --ckpt_path pretrained:NAME or --init_from, not both")
+                config["ckpt_path"], config["init_from"] = None, ckpt
+            spec = config.get("init_from")
+            if not spec:
+                return None
+            try:
+                release = resolve(spec)
+                release_cfg = release_config(release)
+                tensors = release_weights(release)
+            except HubError as err:
+                self.parser.error(str(err))
+            if release_cfg["model"]["class_path"] != config.get("model.class_path"):
+                self.parser.error(f"release {release.name} is a {release_cfg['model']['class_path']} (zoo entry "
+                                  f"{release.model}); this run's model is {config.get('model.class_path')}: use "
+                                  f"--config zoo/{release.model}.yaml")
+            run_args = config.get("model.init_args")
+            differences = argument_differences(release_cfg["model"].get("init_args") or {},
+                                               run_args.as_dict() if hasattr(run_args, "as_dict") else dict(run_args))
+            if differences:
+                print(f"release {release.name}: this run sets model.init_args differently (release, run): "
+                      + ", ".join(f"{k}={a!r} vs {b!r}" for k, (a, b) in differences.items()), file=sys.stderr)
+            return release, release_cfg, tensors
+
+        def _apply_release(self) -> None:
+            if self.release is None:
+                return
+            from .hub import HubError
+            from .hub.load import fit_weights
+
+            release, release_cfg, tensors = self.release
+            try:
+                fit_weights(self.model, tensors, release.name, release_cfg)
+            except HubError as err:
+                print(f"mapworld {self.subcommand}: error: {err}", file=sys.stderr)
+                raise SystemExit(2) from None
+            print(f"weights: release {release.name} (verified sha256 {release.file('model.safetensors').sha256[:12]})")
+
+        def before_validate(self) -> None:
+            self._apply_release()
+
+        def before_test(self) -> None:
+            self._apply_release()
+
+        def before_predict(self) -> None:
+            self._apply_release()
 
         def before_fit(self) -> None:
             if not getattr(self.model, "trainable", True):
                 print(f"{type(self.model).__name__} has nothing to train; use validate, test or predict")
                 raise SystemExit(0)
+            self._apply_release()
 
     return ZooCLI(PlannerModule, DrivingDataModule, subclass_mode_model=True, subclass_mode_data=True,
                   parser_kwargs={"parser_mode": "omegaconf"}, seed_everything_default=0,

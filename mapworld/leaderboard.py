@@ -177,10 +177,9 @@ def _write_json(path: Path, value) -> None:
 
 
 def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    from .hub.release import source_commit
+
+    return source_commit()
 
 
 def identity_of_tested_split(plan: Plan, entry: Entry) -> str:

@@ -166,3 +166,55 @@ def write_preview(sample: dict, path: str) -> None:
     img = render_preview(sample)
     if not cv2.imwrite(str(path), img):
         raise OSError(f"preview: could not write {path}")
+
+
+# -- matplotlib drawing (notebooks): ego-frame metres, x forward up, y left on the left ------------------
+
+def bev_rgb(bev) -> np.ndarray:
+    """RGB (H, W, 3) uint8 of a BEV semantic map, class indices (H, W) or logits (C, H, W) (argmax over C),
+    in the raster's own layout: row 0 at the ego, columns growing to the left (:func:`draw_bev` orients it)."""
+    bev = np.asarray(bev)
+    if bev.ndim == 3:
+        bev = bev.argmax(0)
+    return np.ascontiguousarray(BEV_COLOURS[bev][..., ::-1])
+
+
+def draw_bev(ax, bev, profile, title: str | None = None) -> None:
+    """A BEV semantic map (see :func:`bev_rgb`) of sensor ``profile`` (a name or a SensorProfile) on a matplotlib
+    axes in ego-frame metres, x forward up and y left on the left: draw ego-frame points with ``ax.plot(y, x)``."""
+    from .data.profiles import get_profile
+    from .data.world.raster import bev_grid
+
+    g = bev_grid(get_profile(profile) if isinstance(profile, str) else profile)
+    top, left = g.x0 + g.height * g.res, g.y0 + g.width * g.res
+    ax.imshow(bev_rgb(bev), origin="lower", extent=(g.y0, left, g.x0, top), interpolation="nearest")
+    ax.set_xlim(left, g.y0)
+    ax.set_ylim(g.x0, top)
+    ax.set_xlabel("y (m, left)")
+    ax.set_ylabel("x (m, forward)")
+    if title:
+        ax.set_title(title, fontsize=9)
+
+
+def draw_modes(ax, modes, probs, chosen: int | None = None, expert=None, legend: bool = True) -> None:
+    """K planned trajectories (K, T, >= 2), ego-frame metres, on an axes of :func:`draw_bev`: line width and
+    opacity grow with each mode's probability p_k, which the legend quotes (most probable first); mode
+    ``chosen`` (the plan) in red, the logged future ``expert`` (T, >= 2) dashed green. The axes grow forward
+    to show trajectories that leave the BEV."""
+    from matplotlib import colormaps
+
+    modes, p = np.asarray(modes, float), np.asarray(probs, float)
+    top = max(float(p.max()), 1e-9)
+    colours = colormaps["viridis"]
+    for k in np.argsort(-p):
+        plan = k == chosen
+        ax.plot(modes[k, :, 1], modes[k, :, 0], "-o", ms=2, lw=0.8 + 2.5 * p[k] / top, alpha=0.4 + 0.6 * p[k] / top,
+                color="red" if plan else colours(k / max(len(p) - 1, 1)), zorder=3 if plan else 2,
+                label=f"mode {k}: p={p[k]:.2f}" + (" (plan)" if plan else ""))
+    if expert is not None:
+        expert = np.asarray(expert, float)
+        ax.plot(expert[:, 1], expert[:, 0], "--", color="lime", lw=1.5, zorder=4, label="logged future")
+    low, high = ax.get_ylim()
+    ax.set_ylim(low, max(high, float(modes[..., 0].max()) + 1.0))
+    if legend:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
+from mapworld.hub import release_leaderboard
 from mapworld.leaderboard import LeaderboardError, identity_of_tested_split, load_plan, paired_bootstrap, run
 
 ROOT = pathlib.Path(__file__).parents[1]
@@ -70,6 +71,15 @@ def test_leaderboard_writes_every_table_resumes_and_reports_failures(plan_file, 
         assert header in md, header
     with open(out / "leaderboard.csv") as f:
         assert [r["entry"] for r in csv.DictReader(f)] == ["constant_velocity", "ego_mlp", "broken"]
+    # the best seed of every trained entry becomes a release (mapworld release)
+    released = release_leaderboard(out, tmp_path / "releases")
+    best = max((r for r in records if r["entry"] == "ego_mlp"),
+               key=lambda r: json.loads(pathlib.Path(r["summary"]).read_text())["pdms"])
+    assert [(r["name"], r["seed"]) for r in released["releases"]] == [("ego_mlp.embedded", best["seed"])]
+    assert set(released["skipped"]) == {"constant_velocity", "broken"}
+    card = json.loads((tmp_path / "releases" / "ego_mlp.embedded" / "release.json").read_text())
+    assert card["split"] == "test" and card["metrics"]["pdms"] == json.loads(pathlib.Path(best["summary"]).read_text())["pdms"]
+    assert card["training"]["commit"] == best["commit"] and "--only ego_mlp" in card["training"]["command"]
     # resuming: finished runs are kept untouched, the failed one is tried again
     def record_file(r):
         return plan.results / "runs" / r["entry"] / f"seed_{r['seed']}" / "record.json"

@@ -107,6 +107,14 @@ def test_world_model_never_runs_at_inference(tmp_path, train_batch):
         model.predict_step(train_batch, 0)
     assert len(calls) == 1 and "future_bev_semantic" not in out
     assert set(out) == {"trajectory", "modes", "mode_probs"}
+    with torch.no_grad():  # asked for, it imagines every mode's future (what the quickstart notebook draws)
+        imagined = model.imagined_futures(train_batch)
+    assert len(calls) == 2 and torch.equal(imagined["modes"], out["modes"])
+    b, k = out["mode_probs"].shape
+    assert imagined["future_bev_semantic"].shape[:3] == (b, k, 1)
+    assert torch.allclose(imagined["path_weights"], out["mode_probs"])
+    with pytest.raises(ValueError, match="world_model=false: it imagines no future"):
+        create_model("map_only", **SMALL).imagined_futures(train_batch)
 
 
 @pytest.fixture(scope="module")

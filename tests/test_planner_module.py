@@ -145,3 +145,19 @@ def test_lr_schedule_warms_up_then_decays_to_zero_and_unknown_schedules_are_refu
     assert lr_factor(9, 10, 2, "constant") == 1.0 and lr_factor(0, 10, 4, "constant") == 0.25
     with pytest.raises(ValueError, match="lr_schedule: unknown schedule 'step'"):
         mapworld.create_model("ego_mlp", lr_schedule="step")
+
+
+def test_a_run_without_an_end_warms_up_by_steps_and_refuses_a_cosine_schedule():
+    import lightning as L
+
+    def optimiser_of(**options):
+        model = mapworld.create_model("ego_mlp", **options)
+        model.trainer = L.Trainer(max_epochs=-1, logger=False, enable_checkpointing=False)
+        model.trainer.fit_loop.max_batches = float("inf")
+        model.trainer.strategy.connect(model)
+        return model.configure_optimizers()
+
+    warm = optimiser_of(warmup_steps=4)["lr_scheduler"]["scheduler"]
+    assert warm.get_last_lr()[0] == pytest.approx(1e-4 / 4)
+    with pytest.raises(ValueError, match="need a run of known length: set trainer.max_steps"):
+        optimiser_of(lr_schedule="cosine")

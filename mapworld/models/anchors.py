@@ -112,7 +112,8 @@ class AnchorSet(torch.nn.Module):
     training split: ``path`` when given, else :func:`anchor_path` of the split's identity. In fit
     the file must exist and match; in validate / test / predict a checkpoint may bring the anchors
     instead, so a missing or mismatching file is only reported if nothing else loaded them
-    (``require``).
+    (``require``). Anchors already loaded before the first ``resolve`` (a release's weights, loaded
+    before the trainer starts) are kept: the release's weights were trained with them.
     """
 
     def __init__(self, k: int, dims: str, num_poses: int, path: str | None = None):
@@ -122,8 +123,12 @@ class AnchorSet(torch.nn.Module):
         self.register_buffer("anchors", torch.zeros(k, num_poses, ANCHOR_DIMS[dims]))
         self.register_buffer("loaded", torch.tensor(False))
         self._problem: str | None = None
+        self._resolved = False  # resolve() has read the file once (later calls may read it again)
 
     def resolve(self, datamodule, required: bool) -> None:
+        if bool(self.loaded) and not self._resolved:
+            return
+        self._resolved = True
         source = getattr(datamodule, "source", None)
         if source is None:
             if required:

@@ -238,6 +238,17 @@ class MAPWorld(TransFuser):
         return True  # the planning BEV reads the top-down map at inference too
 
     def plan(self, batch: dict) -> PlannerOutput:
+        return self._plan(batch, imagine_all=False)
+
+    def imagined_futures(self, batch: dict) -> PlannerOutput:
+        """:meth:`plan` plus the world model's imagined future BEV semantics of every mode,
+        ``future_bev_semantic`` (B, K, NH, C, H, W) at ``world_model_horizons``, and ``path_weights``
+        p_k (B, K), as the path integral (eq. 13) weighs them in training."""
+        if self.world_model is None:
+            raise ValueError(f"{type(self).__name__} was built with world_model=false: it imagines no future")
+        return self._plan(batch, imagine_all=True)
+
+    def _plan(self, batch: dict, imagine_all: bool) -> PlannerOutput:
         perception = self.perceive(batch)
         intent = self.trajectory_head(perception.ego_query)  # T_intent (eq. 2)
         bev_tokens = perception.keyval[:, :-1]
@@ -250,16 +261,16 @@ class MAPWorld(TransFuser):
         if self.training:
             out["layer_logits"] = torch.stack([lg for lg, _ in layers])
             out["layer_modes"] = torch.stack([md for _, md in layers])
-            if self.world_model is not None:
-                out.update(self.imagine(bev_tokens, perception.bev_map, logits, modes))
+        if (self.training or imagine_all) and self.world_model is not None:
+            out.update(self.imagine(bev_tokens, perception.bev_map, logits, modes, all_modes=imagine_all))
         return out
 
     def imagine(self, bev_tokens: torch.Tensor, bev_map: torch.Tensor, logits: torch.Tensor,
-                modes: torch.Tensor) -> PlannerOutput:
+                modes: torch.Tensor, all_modes: bool = False) -> PlannerOutput:
         """The world model's future BEV semantics (B, M, NH, C, H, W) for the paths it is given and
-        their weights (B, M): all K modes with p_k = softmax(T_cls) under the path integral (eq. 13),
-        otherwise the most confident mode with weight 1."""
-        if self.hparams.path_integral:
+        their weights (B, M): all K modes with p_k = softmax(T_cls) under the path integral (eq. 13)
+        or when ``all_modes``, otherwise the most confident mode with weight 1."""
+        if self.hparams.path_integral or all_modes:
             paths, weights = modes, logits.softmax(-1)
         else:
             best = logits.argmax(-1)

@@ -111,7 +111,14 @@ class PlannerModule(L.LightningModule):
         optimizer = cls(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
         if self.lr_schedule == "constant" and self.warmup_steps == 0 and self.warmup_epochs == 0:
             return optimizer
-        total = int(self.trainer.estimated_stepping_batches)
+        estimate = self.trainer.estimated_stepping_batches
+        if not math.isfinite(estimate):  # max_epochs=-1 and no max_steps: only a step-based warm-up is defined
+            if self.lr_schedule == "cosine" or self.warmup_epochs or self.schedule_epochs is not None:
+                raise ValueError(f"lr_schedule={self.lr_schedule!r}, warmup_epochs={self.warmup_epochs}, "
+                                 f"schedule_epochs={self.schedule_epochs} need a run of known length: set "
+                                 "trainer.max_steps or trainer.max_epochs (or lr_schedule: constant)")
+            estimate = self.warmup_steps
+        total = int(estimate)
         per_epoch = total / max(self.trainer.max_epochs or 1, 1) if self.trainer.max_epochs not in (None, -1) else total
         warmup = self.warmup_steps + int(round(self.warmup_epochs * per_epoch))
         horizon = int(round(self.schedule_epochs * per_epoch)) if self.schedule_epochs is not None else total

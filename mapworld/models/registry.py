@@ -34,3 +34,8 @@ def create_model(name: str, **overrides):
     if name not in _ENTRYPOINTS:
         raise ValueError(f"unknown model {name!r}; registered: {', '.join(list_models()) or 'none'}")
     return _ENTRYPOINTS[name](**overrides)
+
+
+def registered_name(cls) -> str | None:
+    """The zoo name a class is registered under, or None."""
+    return next((name for name, fn in _ENTRYPOINTS.items() if fn is cls), None)
