@@ -299,7 +299,8 @@ def _download(args: argparse.Namespace) -> None:
         cfgs, problems = pretrained_cfgs()
         for problem in problems:
             print(f"mapworld download: {problem}", file=sys.stderr)
-        print(json.dumps({name: {"model": c.model, "pdms": c.metrics.get("pdms"), "split": c.split,
+        print(json.dumps({name: {"model": c.model, "pdms": c.metrics.get("pdms", c.metrics.get("val/pdms")),
+                                 "split": c.split,
                                  "sources": [str(s) for s in c.sources]} for name, c in sorted(cfgs.items())}))
         return
     if not args.name:
