@@ -507,6 +507,15 @@ def lightning_cli(args: list[str], run: bool = True):
         """The resolved config beside the run, with ``run.json`` (the command and the commit, which a
         release's model card quotes); with wandb also in the run's synced files and its config."""
 
+        log_dir = None
+
+        def setup(self, trainer, pl_module, stage: str) -> None:
+            # trainer.log_dir is a collective under DDP: asked by every rank here, not in save_config,
+            # which only rank 0 runs (a rank-0-only broadcast would wait for the others forever)
+            if not self.already_saved:
+                self.log_dir = trainer.log_dir
+            super().setup(trainer, pl_module, stage)
+
         def save_config(self, trainer, pl_module, stage: str) -> None:
             import json
             import shlex
@@ -514,11 +523,11 @@ def lightning_cli(args: list[str], run: bool = True):
             from . import __version__
             from .hub.release import RUN_INFO, source_commit
 
-            if trainer.log_dir:
+            if self.log_dir:
                 info = {"command": "mapworld " + shlex.join(sys.argv[1:] if args is None else args),
                         "commit": source_commit(), "mapworld": __version__, "stage": stage}
-                os.makedirs(trainer.log_dir, exist_ok=True)
-                with open(os.path.join(trainer.log_dir, RUN_INFO), "w") as f:
+                os.makedirs(self.log_dir, exist_ok=True)
+                with open(os.path.join(self.log_dir, RUN_INFO), "w") as f:
                     json.dump(info, f, indent=1)
             if isinstance(trainer.logger, WandbLogger):
                 run = trainer.logger.experiment

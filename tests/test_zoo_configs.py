@@ -112,6 +112,8 @@ def test_two_process_ddp_fit_and_unrepeated_evaluation(tmp_path):
     assert json.loads(summary.read_text())["scenes"] == 7
     rows = (summary.parent / "per_scene.csv").read_text().splitlines()[1:]
     assert len({r.split(",")[0] for r in rows}) == 7 == len(rows)
+    info = json.loads((summary.parents[1] / "run.json").read_text())  # written by rank 0 without a collective
+    assert info["command"].startswith("mapworld fit --config") and info["stage"] == "fit"
 
 
 def test_model_profile_follows_the_data_and_a_mismatch_stops_before_running(capsys):
