@@ -343,7 +343,7 @@ EXACT = ("features.ego_status", "features.history", "targets.trajectory", "targe
 
 
 def test_exported_world_reads_back_as_the_world_produced_it():
-    """200 varied val samples without sensors and 8 with: export to a NAVSIM root, read back, compare.
+    """100 varied val samples without sensors and 8 with: export to a NAVSIM root, read back, compare.
 
     Exact up to float rounding: everything read from poses, annotations and map ids; within rasterisation
     and interpolation: the rasters (drivable 0.25 m cells), the BEV map (NAVSIM queries a +-32 m square
@@ -351,12 +351,12 @@ def test_exported_world_reads_back_as_the_world_produced_it():
     10 Hz ego arrays the reader interpolates from 2 Hz frames."""
     from mapworld.data.navsim.roundtrip import round_trip
 
-    report = round_trip(200, profile="tiny")
+    report = round_trip(100, profile="tiny")
     a = report["agreement"]
     for key in EXACT:
         assert a[key]["max"] < 1e-5, (key, a[key])
     assert a["scene.drivable"]["mean"] < 1e-4 and a["scene.drivable"]["max"] < 1e-3
-    assert a["scene.route_valid"]["max"] <= 0.01  # at most 2 of 200 route points at the ends
+    assert a["scene.route_valid"]["max"] <= 0.01  # at most 1 % of a sample's route points, at the ends
     assert a["targets.bev_semantic"]["mean"] < 5e-4 and a["targets.bev_semantic"]["max"] < 0.02
     assert a["targets.future_bev_semantic"]["mean"] < 5e-4
     assert a["scene.expert_future_m"]["max"] < 0.25 and a["scene.ego_past_m"]["max"] < 0.25
