@@ -147,14 +147,27 @@ def fetch_file(cfg: PretrainedCfg, filename: str, settings: HubSettings | None =
                progress: bool = True) -> Path:
     """A verified local copy of one release file: the cache's (hashed again), a local source's, or a
     fresh download from the first remote source that serves it (none when offline)."""
-    settings = settings or hub_settings()
+    return _fetch(cfg, filename, settings or hub_settings(), progress)[0]
+
+
+def release_bytes(cfg: PretrainedCfg, filename: str, settings: HubSettings | None = None,
+                  progress: bool = True) -> bytes:
+    """The verified bytes of one release file (what is loaded is what was hashed; a cached or local
+    copy is read and hashed once)."""
+    path, data = _fetch(cfg, filename, settings or hub_settings(), progress)
+    return data if data is not None else read_verified(path, cfg.file(filename).sha256)
+
+
+def _fetch(cfg: PretrainedCfg, filename: str, settings: HubSettings, progress: bool) -> tuple[Path, bytes | None]:
+    """(path, its verified bytes) of a cached or local copy, or (path of a fresh download, None)."""
     entry = cfg.file(filename)
     dest = settings.cache_dir / cfg.name / filename
     tried = []
     with _locked(dest):
         if dest.is_file():
-            if file_sha256(dest) == entry.sha256:
-                return dest
+            data = dest.read_bytes()
+            if sha256_of(data) == entry.sha256:
+                return dest, data
             dest.unlink()  # corrupt or from an older release of the same name: fetched again below
             tried.append(f"cached {dest}: sha256 mismatch, removed")
         for source in cfg.sources:
@@ -163,16 +176,17 @@ def fetch_file(cfg: PretrainedCfg, filename: str, settings: HubSettings | None =
                 path = source.path(relative)
                 if not path.is_file():
                     tried.append(f"{path}: missing")
-                elif file_sha256(path) != entry.sha256:
-                    tried.append(f"{path}: sha256 does not match the release's {entry.sha256}")
-                else:
-                    return path
+                    continue
+                data = path.read_bytes()
+                if sha256_of(data) == entry.sha256:
+                    return path, data
+                tried.append(f"{path}: sha256 does not match the release's {entry.sha256}")
                 continue
             if settings.offline:
                 tried.append(f"{source}: not fetched (offline)")
                 continue
             try:
-                return download_url(source.url(relative), dest, entry.sha256, entry.bytes, progress, source)
+                return download_url(source.url(relative), dest, entry.sha256, entry.bytes, progress, source), None
             except SourceError as err:
                 tried.append(str(err))
     if settings.offline and any(s.remote for s in cfg.sources):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import torch
 
-from .download import fetch_file, read_verified
+from .download import release_bytes
 from .pretrained import HubError, PretrainedCfg, ReleaseMismatch, get_pretrained_cfg
 from .release import CONFIG, WEIGHTS
 from .settings import HubSettings
@@ -78,8 +78,7 @@ def release_config(cfg: PretrainedCfg, settings: HubSettings | None = None, prog
     """The resolved run config of a release (verified)."""
     import yaml
 
-    path = fetch_file(cfg, CONFIG, settings, progress)
-    config = yaml.safe_load(read_verified(path, cfg.file(CONFIG).sha256))
+    config = yaml.safe_load(release_bytes(cfg, CONFIG, settings, progress))
     if not isinstance(config, dict) or not (config.get("model") or {}).get("class_path"):
         raise HubError(f"release {cfg.name}: {CONFIG} has no model.class_path")
     return config
@@ -90,12 +89,11 @@ def release_weights(cfg: PretrainedCfg, settings: HubSettings | None = None, pro
     """The state_dict of a release, from its verified safetensors bytes."""
     import safetensors.torch
 
-    path = fetch_file(cfg, WEIGHTS, settings, progress)
-    data = read_verified(path, cfg.file(WEIGHTS).sha256)
+    data = release_bytes(cfg, WEIGHTS, settings, progress)
     try:
         return safetensors.torch.load(data)
     except Exception as err:  # safetensors raises its own SafetensorError for a malformed header
-        raise HubError(f"release {cfg.name}: {path} is not a safetensors file ({err})") from None
+        raise HubError(f"release {cfg.name}: {WEIGHTS} is not a safetensors file ({err})") from None
 
 
 def resolve(spec: str, settings: HubSettings | None = None) -> PretrainedCfg:
