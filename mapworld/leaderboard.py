@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_open, write_json
+
 RECORD = "record.json"
 BOOTSTRAP = 10_000
 V1 = ("v1_nc", "v1_dac", "v1_ep", "v1_ttc", "v1_c", "pdms")
@@ -171,9 +173,7 @@ def rehash_records(results: Path) -> list[str]:
 
 
 def _write_json(path: Path, value) -> None:
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(value, indent=1, sort_keys=True))
-    os.replace(tmp, path)
+    write_json(path, value, indent=1, sort_keys=True)
 
 
 def _commit() -> str:
@@ -479,12 +479,10 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
     keys = []
     for r in rows:
         keys += [k for k in r if k not in keys]
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
+    with atomic_open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
         w.writerows([{k: json.dumps(v) if isinstance(v, list) else v for k, v in r.items()} for r in rows])
-    os.replace(tmp, path)
 
 
 def _table(rows: list[dict], columns: list[tuple[str, str]], std: bool = False) -> str:

@@ -55,3 +55,23 @@ def test_committed_leaderboards_are_the_means_of_their_runs(board, monkeypatch):
         means = [np.mean([float(s["pdms"]) for s in _scenes(r["per_scene"])]) for r in done]
         assert row["pdms"] == pytest.approx(float(np.mean(means)), abs=1e-9)
     assert (board.parent / "leaderboard.md").read_text().startswith("# Leaderboard")
+
+
+def _pdms_cell(row: dict) -> str:
+    if row["status"] != "done":
+        return {"pending": "not run yet"}.get(row["status"], row["status"])
+    return f"{row['pdms']:.3f} ± {row['pdms_std']:.3f}" if row["seeds"] > 1 else f"{row['pdms']:.3f}"
+
+
+@pytest.mark.skipif(not (ROOT / "results" / "leaderboard" / "leaderboard.json").exists(),
+                    reason="no full leaderboard committed under results/")
+def test_readme_quotes_the_committed_leaderboard():
+    """README's PDMS row (entries in the header, one PDMS cell each) is the full leaderboard's."""
+    rows = {r["entry"]: r for r in json.loads((ROOT / "results" / "leaderboard" / "leaderboard.json").read_text())["rows"]}
+    lines = (ROOT / "README.md").read_text().splitlines()
+    [at] = [i for i, line in enumerate(lines) if line.startswith("| PDMS |")]
+    cells = lambda line: [c.strip() for c in line.strip().strip("|").split("|")][1:]  # noqa: E731
+    header, quoted = cells(lines[at - 2]), cells(lines[at])
+    assert set(header) == set(rows), f"README's leaderboard names {header}, the leaderboard has {list(rows)}"
+    expected = [_pdms_cell(rows[e]) for e in header]
+    assert quoted == expected, "README should read: | PDMS | " + " | ".join(expected) + " |"

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 from torch.utils.data import Dataset
 
+from ..atomic import write_json
 from .contract import ContractError, Dims, to_torch, validate
 
 FORMAT = "mapworld-cache-1"
@@ -225,9 +226,7 @@ def write_cache(sampler, spec: CacheSpec, directory, workers: int = 2, progress:
 
 
 def _atomic_json(path: Path, payload: dict) -> None:
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(payload, indent=1))
-    os.replace(tmp, path)
+    write_json(path, payload, indent=1)
 
 
 class _Bar:

@@ -13,26 +13,19 @@ import contextlib
 import hashlib
 import json
 import os
-import shutil
 import sys
 import urllib.error
 import urllib.request
 from http.client import HTTPException
 from pathlib import Path
 
+from ..atomic import copy_atomic, write_atomic
 from .pretrained import MANIFEST, IntegrityError, OfflineError, PretrainedCfg, Source, SourceError, sha256_of
 from .settings import HubSettings, hub_settings
 
 CHUNK = 1 << 20
 TIMEOUT_S = 30.0
 RETRIES = 3  # reconnections (each resuming where the last one stopped) before a download gives up
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
 
 
 def _headers(source: Source | None) -> dict:
@@ -218,10 +211,6 @@ def download_release(cfg: PretrainedCfg, to: Path | None = None, settings: HubSe
     folder.mkdir(parents=True, exist_ok=True)
     copied = {}
     for name, path in paths.items():
-        target = folder / name
-        tmp = target.with_name(f".{name}.tmp-{os.getpid()}")
-        shutil.copyfile(path, tmp)
-        os.replace(tmp, target)
-        copied[name] = target
+        copied[name] = copy_atomic(path, folder / name)
     write_atomic(folder / MANIFEST, json.dumps(cfg.manifest(), indent=1).encode())
     return copied

@@ -179,7 +179,8 @@ def _parse_index(data: bytes, where: str) -> dict:
 def read_index(source: Source, settings: HubSettings) -> dict:
     """The releases a source lists: a directory's ``index.json``; a remote index fetched and cached
     (the cached copy serves offline and when the source is unreachable, saying so)."""
-    from .download import fetch_bytes, write_atomic
+    from ..atomic import write_atomic
+    from .download import fetch_bytes
 
     if not source.remote:
         path = source.path(INDEX)

@@ -23,7 +23,8 @@ import subprocess
 from pathlib import Path
 
 from .. import __version__
-from .download import _locked, write_atomic
+from ..atomic import write_atomic
+from .download import _locked
 from .pretrained import INDEX, INDEX_FORMAT, MANIFEST, NAME, HubError, PretrainedCfg, ReleaseFile, sha256_of
 
 WEIGHTS, CONFIG, CARD = "model.safetensors", "config.yaml", "README.md"

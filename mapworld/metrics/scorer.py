@@ -15,15 +15,13 @@ means from :meth:`DrivingScore.compute`, and a per-scene CSV plus JSON summary.
 from __future__ import annotations
 
 import csv
-import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import torch
 from torchmetrics import Metric
 
+from ..atomic import atomic_open, write_json
 from .comfort import extended_comfort
 from .pdm_closed import pdm_closed
 from .pdms import (
@@ -298,17 +296,6 @@ class DrivingScore(Metric):
         return write_results(rows, {**summary, **(extra or {}), "scenes": len(rows)}, directory)
 
 
-def _atomic_write(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def write_results(rows: list[dict], summary: dict, directory: str | Path) -> tuple[Path, Path]:
     """Write per-scene rows as CSV and the summary as JSON; neither file is ever half-written."""
     directory = Path(directory)
@@ -316,15 +303,13 @@ def write_results(rows: list[dict], summary: dict, directory: str | Path) -> tup
     csv_path, json_path = directory / "per_scene.csv", directory / "summary.json"
     fields = list(rows[0]) if rows else ["token", "scenario_type", *SCORE_KEYS, "reason"]
 
-    def write_csv(f):
+    with atomic_open(csv_path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         for r in rows:
             w.writerow({k: (round(v, 6) if isinstance(v, float) and not math.isnan(v) else
                             ("" if isinstance(v, float) else v)) for k, v in r.items()})
-
-    _atomic_write(csv_path, write_csv)
-    _atomic_write(json_path, lambda f: json.dump(_finite(summary), f, indent=2, sort_keys=True))
+    write_json(json_path, _finite(summary), indent=2, sort_keys=True)
     return csv_path, json_path
 
 

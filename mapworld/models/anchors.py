@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..atomic import atomic_open
+
 ANCHOR_DIMS = {"xy": 2, "xyh": 3}
 
 
@@ -71,10 +73,8 @@ def write_anchors(path: str | Path, anchors: np.ndarray, identity: str, split: s
     path.parent.mkdir(parents=True, exist_ok=True)
     record = {"identity": identity, "split": split, "k": int(anchors.shape[0]), "dims": dims,
               "poses": int(anchors.shape[1]), "samples": int(samples)}
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
+    with atomic_open(path, "wb") as f:
         np.savez(f, anchors=anchors.astype(np.float32), record=np.array(json.dumps(record)))
-    os.replace(tmp, path)
     return path
 
 
@@ -228,11 +228,9 @@ def write_scores(path: str | Path, tokens: list[str], scores: np.ndarray, identi
     path.parent.mkdir(parents=True, exist_ok=True)
     record = {"identity": identity, "split": split, "k": int(scores.shape[1]), "anchors": digest,
               "keys": list(SIM_REWARD_KEYS), "samples": len(tokens), "seconds": round(seconds, 1)}
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
+    with atomic_open(path, "wb") as f:
         np.savez(f, tokens=np.array(tokens, dtype=str), scores=scores.astype(np.float32),
                  record=np.array(json.dumps(record)))
-    os.replace(tmp, path)
     return path
 
 

@@ -40,6 +40,7 @@ import cv2
 import numpy as np
 import shapely
 
+from ...atomic import atomic_open
 from ..profiles import CROP_ROWS, NATIVE_H, NATIVE_W
 from ..sensors.camera import views
 from ..world.generator import AGENT_CLASSES, EmbeddedWorld, SensorRig
@@ -267,10 +268,8 @@ def export_sample(world: EmbeddedWorld, split: str, index: int, root: Path, log_
         })
     log_path = root / "navsim_logs" / log_split / f"{log_name}.pkl"
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = log_path.with_name(log_path.name + ".tmp")
-    with open(tmp, "wb") as f:
+    with atomic_open(log_path, "wb") as f:
         pickle.dump(frames, f)
-    tmp.replace(log_path)
     return token, map_tables(m, shift, base)
 
 

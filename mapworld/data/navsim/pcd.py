@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ...atomic import write_atomic
+
 POINT_FIELDS = ("x", "y", "z", "intensity", "ring", "lidar_info")
 _KINDS = {"I": "i", "U": "u", "F": "f"}
 _HEADER_KEYS = ("version", "fields", "size", "type", "count", "width", "height", "viewpoint", "points", "data")
@@ -92,8 +94,4 @@ def write_pcd(path: str | Path, points: np.ndarray) -> None:
     header = (f"# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS {' '.join(POINT_FIELDS)}\n"
               f"SIZE {' '.join(['4'] * 6)}\nTYPE {' '.join(['F'] * 6)}\nCOUNT {' '.join(['1'] * 6)}\n"
               f"WIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(header.encode("ascii") + np.ascontiguousarray(points.T).astype("<f4").tobytes())
-    tmp.replace(path)
+    write_atomic(path, header.encode("ascii") + np.ascontiguousarray(points.T).astype("<f4").tobytes())

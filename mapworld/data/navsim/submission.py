@@ -19,12 +19,13 @@ pins numpy 1.23 and cannot load numpy 2's ``numpy._core`` references.
 
 from __future__ import annotations
 
-import os
 import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from ...atomic import atomic_open
 
 TRAJECTORY_CLASS = ("navsim.common.dataclasses", "Trajectory")
 SAMPLING_CLASS = ("nuplan.planning.simulation.trajectory.trajectory_sampling", "TrajectorySampling")
@@ -110,10 +111,8 @@ def write_submission(path: str | Path, predictions: dict[str, np.ndarray], metad
     payload = submission(predictions, metadata)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
+    with atomic_open(path, "wb") as f:
         _SubmissionPickler(f, protocol=4).dump(payload)
-    os.replace(tmp, path)
     return path
 
 
