@@ -491,7 +491,8 @@ def _table(rows: list[dict], columns: list[tuple[str, str]], std: bool = False) 
     for key, _ in columns:
         values = [r[key] for r in done if isinstance(r.get(key), int | float) and not isinstance(r.get(key), bool)
                   and r.get(key) == r.get(key)]
-        if values and key not in ("trajectories", "anchors", "params_m", "seeds", "scenes"):
+        # counts and sizes are not ranked, nor fit time (a wall time on a machine that may be shared)
+        if values and key not in ("trajectories", "anchors", "params_m", "seeds", "scenes", "fit_s"):
             best[key] = min(values) if key in LOWER_IS_BETTER else max(values)
     lines = ["| method | " + " | ".join(h for _, h in columns) + " |", "|---" * (len(columns) + 1) + "|"]
     for r in rows:

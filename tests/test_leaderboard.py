@@ -159,7 +159,8 @@ def test_ablation_rows_go_to_their_tables_and_the_best_value_is_marked():
 
     def row(name, pdms, tables=()):
         return {"entry": name, "tables": list(tables), "status": "done", "seeds": 2, "pdms": pdms, "pdms_std": 0.01,
-                "pdms_ci95": [pdms - 0.1, pdms + 0.1], "trajectories": 1, "anchors": 0}
+                "pdms_ci95": [pdms - 0.1, pdms + 0.1], "trajectories": 1, "anchors": 0, "fit_s": 600.0 + 1000 * pdms,
+                "latency_ms": 10 * pdms}
 
     result = {"quick": False, "command": "mapworld leaderboard", "commit": "abc", "split": "test",
               "split_identity": "x", "seeds": [0, 1], "overlays": [], "machine": {"platform": "p", "cpus": 2},
@@ -169,6 +170,8 @@ def test_ablation_rows_go_to_their_tables_and_the_best_value_is_marked():
     main, ablation = md.split("## Ablation `tab:noise`")
     assert "| tf |" in main and "| base |" not in main.split("## Open loop")[0]
     assert "**0.800 +- 0.010**" in ablation and "| base | 0.700 +- 0.010" in ablation
+    inputs = main.split("## Inputs")[1].split("\n## ")[0]
+    assert "**7.500** | 1350.000 |" in inputs  # latency is ranked, fit time (a wall time) is not
 
 
 def test_config_hash_reads_content_and_old_records_move_to_it(tmp_path, monkeypatch):
