@@ -167,8 +167,7 @@ def data_from_configs(paths: list[str]):
     for section in sections:
         if section is not None:
             config = parser.parse_object({"data": OmegaConf.to_container(section)}, config)
-    instantiate = getattr(parser, "instantiate", None) or parser.instantiate_classes  # renamed in 4.49
-    return instantiate(config).data
+    return parser.instantiate(config).data
 
 
 def _loads(load, *args) -> bool:

@@ -31,8 +31,7 @@ def model_from_config(config: dict, where: str | Path = "config"):
         namespace = parser.parse_object({"model": config["model"]})
     except (KeyError, TypeError, ValueError) as err:
         raise ReleaseMismatch(f"{where}: its model section does not build a zoo planner ({err})") from None
-    instantiate = getattr(parser, "instantiate", None) or parser.instantiate_classes  # renamed in jsonargparse 4.49
-    return instantiate(namespace).model
+    return parser.instantiate(namespace).model
 
 
 def class_path_of(model) -> str:
