@@ -22,6 +22,16 @@ def test_registry_lists_and_creates():
         mapworld.create_model("transfusr")
 
 
+def test_class_path_resolves_to_the_registered_class_or_names_itself():
+    from mapworld.models.registry import class_at, registered_name
+
+    cls = class_at("mapworld.models.reference.ConstantVelocity")
+    assert registered_name(cls) == "constant_velocity"
+    for bad in ("mapworld.models.NoSuchPlanner", "nosuchpackage.Planner", "Planner"):
+        with pytest.raises(ValueError, match=f"class_path '{bad}': no such class"):
+            class_at(bad)
+
+
 @pytest.mark.parametrize("name", ["constant_velocity", "human"])
 def test_validate_runs_the_metric_suite_like_mapworld_score(name, tmp_path):
     dm = DrivingDataModule(WorldSource(WorldConfig(val_size=N), profile="tiny"), batch_size=8)

@@ -15,7 +15,6 @@ A release folder replaces an older one of the same name whole (written beside it
 from __future__ import annotations
 
 import datetime as _dt
-import importlib
 import json
 import os
 import shutil
@@ -50,12 +49,11 @@ def source_commit() -> str:
 
 def zoo_entry_of(class_path: str) -> str:
     """The registry name of a planner class (the zoo entry)."""
-    from ..models.registry import registered_name
+    from ..models.registry import class_at, registered_name
 
-    module, _, name = class_path.rpartition(".")
     try:
-        cls = getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError, ValueError):
+        cls = class_at(class_path)
+    except ValueError:
         raise HubError(f"model.class_path {class_path!r}: no such class") from None
     entry = registered_name(cls)
     if entry is None:

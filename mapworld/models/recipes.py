@@ -64,14 +64,12 @@ def device_count(devices, num_nodes: int | None = 1, accelerator: str | None = "
 def apply_published(config) -> str | None:
     """Apply the model class's ``published_recipe`` to a LightningCLI config (a jsonargparse Namespace)
     in place; returns a one-line summary of what was set, or None for a planner without one."""
-    import importlib
+    from .registry import class_at
 
     class_path = config.get("model.class_path")
     if not class_path:
         return None
-    module, _, name = class_path.rpartition(".")
-    cls = getattr(importlib.import_module(module), name)
-    recipe = getattr(cls, "published_recipe", None)
+    recipe = getattr(class_at(class_path), "published_recipe", None)
     if recipe is None:
         return None
     args = config.get("model.init_args")

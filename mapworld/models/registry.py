@@ -7,6 +7,7 @@ its registered name is the zoo name (the YAML in ``zoo/`` and the leaderboard ro
 from __future__ import annotations
 
 import fnmatch
+import importlib
 from collections.abc import Callable
 
 _ENTRYPOINTS: dict[str, Callable] = {}
@@ -39,3 +40,12 @@ def create_model(name: str, **overrides):
 def registered_name(cls) -> str | None:
     """The zoo name a class is registered under, or None."""
     return next((name for name, fn in _ENTRYPOINTS.items() if fn is cls), None)
+
+
+def class_at(class_path: str) -> type:
+    """The class a config's ``class_path`` names (``package.module.Class``); ValueError naming it if none."""
+    module, _, name = class_path.rpartition(".")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError, ValueError):
+        raise ValueError(f"class_path {class_path!r}: no such class") from None
