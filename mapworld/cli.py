@@ -13,7 +13,7 @@ def _preview(args: argparse.Namespace) -> None:
 
     world = EmbeddedWorld(WorldConfig(seed=args.seed), args.profile, sensors=not args.no_sensors)
     sample = world.sample(args.split, args.index)
-    write_preview(sample, args.out)
+    write_preview(sample, args.profile, args.out)
     meta = sample["meta"]
     print(f"wrote {args.out}: {meta['split']}[{args.index}] {meta['scenario_type']} token {meta['token']}")
 

@@ -98,16 +98,18 @@ def plan_panel(sample: dict, trajectory: np.ndarray, modes: np.ndarray | None = 
     return img
 
 
-def bev_panel(sample: dict, height: int) -> np.ndarray:
+def bev_panel(sample: dict, grid, height: int) -> np.ndarray:
+    """The BEV semantic target on its ``grid`` (:func:`~mapworld.data.world.raster.bev_grid`) with the logged future."""
     bev = np.asarray(sample["targets"]["bev_semantic"])
+    if bev.shape != (grid.height, grid.width):
+        raise ValueError(f"targets.bev_semantic is {bev.shape[0]} x {bev.shape[1]}; the profile's BEV grid is "
+                         f"{grid.height} x {grid.width}: pass the profile the sample was made with")
     img = BEV_COLOURS[bev]
     img = cv2.flip(img, -1)
     s = height / img.shape[0]
     img = cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_NEAREST)
-    h, w = bev.shape
-    res = 64.0 / w  # lateral extent is 64 m in every profile
     traj = np.asarray(sample["targets"]["trajectory"])
-    pts = _to_px(traj[:, :2], 0.0, -w * res / 2, res, h, w, s)
+    pts = _to_px(traj[:, :2], grid.x0, grid.y0, grid.res, grid.height, grid.width, s)
     _poly(img, pts, (80, 255, 80), closed=False, thickness=2)
     return img
 
@@ -129,11 +131,16 @@ def camera_panel(sample: dict, width: int) -> np.ndarray:
     return cv2.resize(img, (width, int(round(width * cam.shape[0] / cam.shape[1]))), interpolation=cv2.INTER_AREA)
 
 
-def render_preview(sample: dict) -> np.ndarray:
-    """A BGR picture: camera strip on top (with sensors); BEV semantic target, LiDAR histogram and the
-    scoring context with logged and alternative futures below."""
+def render_preview(sample: dict, profile) -> np.ndarray:
+    """An RGB (H, W, 3) uint8 picture of a sample of sensor ``profile`` (a name or a SensorProfile): camera
+    strip on top (with sensors); BEV semantic target, LiDAR histogram and the scoring context with logged
+    and alternative futures below."""
+    from .data.profiles import get_profile
+    from .data.world.raster import bev_grid
+
     scene = scene_panel(sample)
-    bev = bev_panel(sample, scene.shape[0] // 2)
+    grid = bev_grid(get_profile(profile) if isinstance(profile, str) else profile)
+    bev = bev_panel(sample, grid, scene.shape[0] // 2)
     left = np.zeros((scene.shape[0], bev.shape[1], 3), np.uint8)
     left[: bev.shape[0]] = bev
     if "lidar" in sample["features"]:
@@ -159,11 +166,11 @@ def render_preview(sample: dict) -> np.ndarray:
     body = np.concatenate([left, scene], axis=1)
     if "camera" in sample["features"]:
         body = np.concatenate([camera_panel(sample, body.shape[1]), body], axis=0)
-    return body
+    return cv2.cvtColor(body, cv2.COLOR_BGR2RGB)  # the panels are drawn in OpenCV's BGR
 
 
-def write_preview(sample: dict, path: str) -> None:
-    img = render_preview(sample)
+def write_preview(sample: dict, profile, path: str) -> None:
+    img = cv2.cvtColor(render_preview(sample, profile), cv2.COLOR_RGB2BGR)
     if not cv2.imwrite(str(path), img):
         raise OSError(f"preview: could not write {path}")
 

@@ -101,7 +101,7 @@ batch = collate([sample])
 print(sample["meta"])
 
 plt.figure(figsize=(12, 8))
-plt.imshow(viz.render_preview(sample)[..., ::-1])  # viz draws BGR (OpenCV)
+plt.imshow(viz.render_preview(sample, profile))
 plt.axis("off")
 plt.show()
 

@@ -66,3 +66,23 @@ def test_bench_train_prints_json_last(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     result = json.loads(res.stdout.strip().splitlines()[-1])
     assert result["train_samples_per_s"] > 0 and result["peak_mem_mb"] > 0 and result["batch_size"] == 4
+
+
+def test_preview_is_rgb_on_its_profiles_bev_grid():
+    """render_preview returns RGB like bev_rgb (matplotlib's order): the BEV panel shows bev_rgb's colours of
+    every class in the sample; a sample of another profile is refused naming the BEV target."""
+    import numpy as np
+    import pytest
+
+    from mapworld.data.world import EmbeddedWorld, WorldConfig
+    from mapworld.viz import bev_rgb, render_preview
+
+    sample = EmbeddedWorld(WorldConfig(), "tiny", sensors=False).sample("val", 4)
+    bev = np.asarray(sample["targets"]["bev_semantic"])
+    img = render_preview(sample, "tiny")
+    assert img.dtype == np.uint8 and img.shape[2] == 3
+    shown = {tuple(c) for c in img.reshape(-1, 3)}
+    expected = {tuple(c) for c in bev_rgb(bev).reshape(-1, 3)}
+    assert any(c[0] != c[2] for c in expected) and expected <= shown, expected - shown
+    with pytest.raises(ValueError, match="targets.bev_semantic is 32 x 64; the profile's BEV grid is 64 x 128"):
+        render_preview(sample, "default")
