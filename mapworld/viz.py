@@ -131,16 +131,25 @@ def camera_panel(sample: dict, width: int) -> np.ndarray:
     return cv2.resize(img, (width, int(round(width * cam.shape[0] / cam.shape[1]))), interpolation=cv2.INTER_AREA)
 
 
+def profile_bev_grid(profile):
+    """The BEV target grid of sensor ``profile``, a name or a SensorProfile."""
+    from .data.profiles import get_profile
+    from .data.world.raster import bev_grid
+
+    return bev_grid(get_profile(profile) if isinstance(profile, str) else profile)
+
+
 def render_preview(sample: dict, profile) -> np.ndarray:
     """An RGB (H, W, 3) uint8 picture of a sample of sensor ``profile`` (a name or a SensorProfile): camera
     strip on top (with sensors); BEV semantic target, LiDAR histogram and the scoring context with logged
     and alternative futures below."""
-    from .data.profiles import get_profile
-    from .data.world.raster import bev_grid
+    return cv2.cvtColor(_preview_bgr(sample, profile), cv2.COLOR_BGR2RGB)
 
+
+def _preview_bgr(sample: dict, profile) -> np.ndarray:
+    """:func:`render_preview` in OpenCV's BGR, the order its panels are drawn in."""
     scene = scene_panel(sample)
-    grid = bev_grid(get_profile(profile) if isinstance(profile, str) else profile)
-    bev = bev_panel(sample, grid, scene.shape[0] // 2)
+    bev = bev_panel(sample, profile_bev_grid(profile), scene.shape[0] // 2)
     left = np.zeros((scene.shape[0], bev.shape[1], 3), np.uint8)
     left[: bev.shape[0]] = bev
     if "lidar" in sample["features"]:
@@ -166,12 +175,11 @@ def render_preview(sample: dict, profile) -> np.ndarray:
     body = np.concatenate([left, scene], axis=1)
     if "camera" in sample["features"]:
         body = np.concatenate([camera_panel(sample, body.shape[1]), body], axis=0)
-    return cv2.cvtColor(body, cv2.COLOR_BGR2RGB)  # the panels are drawn in OpenCV's BGR
+    return body
 
 
 def write_preview(sample: dict, profile, path: str) -> None:
-    img = cv2.cvtColor(render_preview(sample, profile), cv2.COLOR_RGB2BGR)
-    if not cv2.imwrite(str(path), img):
+    if not cv2.imwrite(str(path), _preview_bgr(sample, profile)):
         raise OSError(f"preview: could not write {path}")
 
 
@@ -189,10 +197,7 @@ def bev_rgb(bev) -> np.ndarray:
 def draw_bev(ax, bev, profile, title: str | None = None) -> None:
     """A BEV semantic map (see :func:`bev_rgb`) of sensor ``profile`` (a name or a SensorProfile) on a matplotlib
     axes in ego-frame metres, x forward up and y left on the left: draw ego-frame points with ``ax.plot(y, x)``."""
-    from .data.profiles import get_profile
-    from .data.world.raster import bev_grid
-
-    g = bev_grid(get_profile(profile) if isinstance(profile, str) else profile)
+    g = profile_bev_grid(profile)
     top, left = g.x0 + g.height * g.res, g.y0 + g.width * g.res
     ax.imshow(bev_rgb(bev), origin="lower", extent=(g.y0, left, g.x0, top), interpolation="nearest")
     ax.set_xlim(left, g.y0)

@@ -53,8 +53,8 @@ def zoo_entry_of(class_path: str) -> str:
 
     try:
         cls = class_at(class_path)
-    except ValueError:
-        raise HubError(f"model.class_path {class_path!r}: no such class") from None
+    except ValueError as err:
+        raise HubError(f"model.{err}") from None
     entry = registered_name(cls)
     if entry is None:
         raise HubError(f"model.class_path {class_path!r} is not a registered zoo model (mapworld.list_models())")
