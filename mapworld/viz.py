@@ -136,7 +136,7 @@ def profile_bev_grid(profile):
     from .data.profiles import get_profile
     from .data.world.raster import bev_grid
 
-    return bev_grid(get_profile(profile) if isinstance(profile, str) else profile)
+    return bev_grid(get_profile(profile))
 
 
 def render_preview(sample: dict, profile) -> np.ndarray:

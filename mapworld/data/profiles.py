@@ -137,7 +137,10 @@ PROFILES = {
 }
 
 
-def get_profile(name: str) -> SensorProfile:
+def get_profile(name: str | SensorProfile) -> SensorProfile:
+    """The sensor profile called ``name``; a SensorProfile is returned as it is."""
+    if isinstance(name, SensorProfile):
+        return name
     try:
         return PROFILES[name]
     except KeyError:

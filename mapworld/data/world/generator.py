@@ -93,7 +93,7 @@ class EmbeddedWorld:
             raise ValueError("global_frame: not supported with sensors (the sensor rig reads the map directly)")
         self.global_frame = None if global_frame is None else tuple(float(v) for v in global_frame)
         self.config = config or WorldConfig()
-        self.profile = get_profile(profile) if isinstance(profile, str) else profile
+        self.profile = get_profile(profile)
         self.sensors = sensors or future_sensors
         self.future_sensors = future_sensors
         w = self.config.scenario_weights
