@@ -60,6 +60,13 @@ def _bench(args: argparse.Namespace) -> None:
 
         print_result(round_trip(args.n, split=args.split if args.split != "test" else "val", profile=args.profile,
                                 sensors=not args.no_sensors, seed=args.seed, scores=True))
+    elif args.what in ("confidence", "world-model-target"):
+        from .bench_map_world import bench_confidence, bench_world_model_target
+
+        if not args.config:
+            raise ValueError(f"bench {args.what}: --config zoo/<model>.yaml is required")
+        run = bench_confidence if args.what == "confidence" else bench_world_model_target
+        print_result(run(args.config, args.set or [], steps=args.steps, val_scenes=args.n or 64))
     elif args.what == "train":
         if not args.config:
             raise ValueError("bench train: --config zoo/<model>.yaml is required")
@@ -335,18 +342,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_preview)
     b = sub.add_parser("bench", help="benchmarks; the last line printed is JSON")
     b.add_argument("what", choices=["data", "score", "train", "schedule", "sensors", "latency", "diffusion-noise",
-                                    "navsim-roundtrip"],
+                                    "navsim-roundtrip", "confidence", "world-model-target"],
                    help="schedule: fit a zoo config on its default schedule (timed), then test its best checkpoint; "
                         "sensors: PDMS of a checkpoint with the camera or the LiDAR blanked; "
                         "latency: inference ms per sample of registered models, ratios to the last one; "
                         "diffusion-noise: how much start noise a trained DiffusionDrive removes; "
-                        "navsim-roundtrip: export world samples as NAVSIM data, read them back, compare")
+                        "navsim-roundtrip: export world samples as NAVSIM data, read them back, compare; "
+                        "confidence: does a multi-mode planner's confidence learn (--steps, --n val scenes); "
+                        "world-model-target: MAP-World's world-model CE for the expert vs a candidate 5 m aside")
     b.add_argument("--models", nargs="+", help="latency: registered model names; ratios are against the last")
     b.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 8], help="latency: batch sizes")
     b.add_argument("--threads", type=int, default=2, help="latency: intra-op threads for every model")
     b.add_argument("--backbone", help="latency: timm encoder for both branches (default: each model's own)")
     b.add_argument("--config", action="append", help="train: zoo / overlay configs, in layering order")
-    b.add_argument("--steps", type=int, default=30, help="train: timed optimisation steps")
+    b.add_argument("--steps", type=int, default=30, help="train: timed optimisation steps; confidence, "
+                   "world-model-target: training steps")
+    b.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="confidence, world-model-target: a LightningCLI override, e.g. model.init_args.num_modes=4")
     b.add_argument("--out", default="outputs/schedule", help="schedule: where the runs are written")
     b.add_argument("--no-test", action="store_true", help="schedule: stop after fit (val metrics only)")
     b.add_argument("--train-seed", type=int, default=None, help="schedule: seed_everything for the run (default: the config's)")

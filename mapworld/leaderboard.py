@@ -38,7 +38,9 @@ BOOTSTRAP = 10_000
 V1 = ("v1_nc", "v1_dac", "v1_ep", "v1_ttc", "v1_c", "pdms")
 V2 = ("v2_nc", "v2_dac", "v2_ddc", "v2_tlc", "v2_ep", "v2_ttc", "v2_lk", "v2_hc", "v2_ec", "epdms")
 OPEN_LOOP = tuple(f"ol_{m}_at_{t}s" for m in ("l2", "col") for t in (1, 2, 3))
-MULTIMODAL = ("mm_coverage", "mm_min_ade_true", "mm_diversity", "mm_collapse", "mm_nll", "mm_weighted_pdms")
+MULTIMODAL = ("mm_coverage", "mm_min_ade_true", "mm_diversity", "mm_collapse", "mm_nll")  # from the summaries
+# per scene (metrics.scorer.MODE_KEYS): the selected mode against the oracle and the weighted mix
+MODE_SELECTION = ("mm_selected_pdms", "mm_oracle_pdms", "mm_weighted_pdms", "mm_argmax_accuracy", "mm_p_ce_spearman")
 LOWER_IS_BETTER = {*(k for k in OPEN_LOOP), "mm_min_ade_true", "mm_collapse", "mm_nll", "latency_ms"}
 
 
@@ -425,14 +427,14 @@ def collect(plan: Plan, records: list[dict], identity: str, wall_s: float) -> di
         row = {"entry": entry.name, "tables": list(entry.tables), "seeds": len(done), "status": "done", "scenes": len(tokens),
                "fit_s": round(float(np.mean([r["fit_s"] for r in done if "fit_s" in r])), 1)
                if any("fit_s" in r for r in done) else None}
-        for key in V1 + V2 + ("mm_weighted_pdms",):
+        for key in V1 + V2 + MODE_SELECTION:
             seed_means = [_nanmean([_float(s[t].get(key)) for t in tokens]) for s in per_seed]
             if any(m is None for m in seed_means):  # not defined for this planner (e.g. no modes, no earlier frame)
                 row[key] = None
                 continue
             row[key] = float(np.mean(seed_means))
             row[key + "_std"] = float(np.std(seed_means, ddof=1)) if len(seed_means) > 1 else 0.0
-        for key in OPEN_LOOP + MULTIMODAL[:-1]:
+        for key in OPEN_LOOP + MULTIMODAL:
             row[key] = _nanmean([_float(s.get(key)) for s in summaries])
         pdms = np.array([[_float(s[t]["pdms"]) for t in tokens] for s in per_seed]).mean(0)
         row["pdms_ci95"] = list(bootstrap_mean(pdms, rng))
@@ -466,6 +468,7 @@ def collect(plan: Plan, records: list[dict], identity: str, wall_s: float) -> di
               "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
               "wall_s": round(wall_s, 1), "runs_wall_s": round(sum(r.get("wall_s", 0) for r in records), 1),
               "reference": ref, "rows": rows, "paired_vs_reference": comparisons, "per_scenario_pdms": scenario,
+              "superseded": superseded_entries(plan.results),
               "failed": [{"entry": r["entry"], "seed": r["seed"], "reason": r.get("reason"), "log": r.get("log")}
                          for r in failed]}
     _write_json(plan.results / "leaderboard.json", result)
@@ -473,6 +476,21 @@ def collect(plan: Plan, records: list[dict], identity: str, wall_s: float) -> di
     (plan.results / "leaderboard.md").write_text(markdown(result))
     _plots(plan.results, result)
     return result
+
+
+SUPERSEDED = "superseded.json"
+
+
+def superseded_entries(results: Path) -> dict[str, str]:
+    """``results/superseded.json``: entry -> why its runs were made by code that has since changed (a
+    record hashes its configs, not the code, so it cannot say so itself); the tables mark those rows."""
+    path = Path(results) / SUPERSEDED
+    if not path.exists():
+        return {}
+    entries = json.loads(path.read_text())
+    if not isinstance(entries, dict) or not all(isinstance(v, str) for v in entries.values()):
+        raise LeaderboardError(f"{path}: expected an object of entry name -> reason")
+    return entries
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
@@ -511,14 +529,16 @@ def _table(rows: list[dict], columns: list[tuple[str, str]], std: bool = False) 
             else:
                 cell = "-" if v is None else str(v)
             cells.append(cell)
-        lines.append(f"| {r['entry']} | " + " | ".join(cells) + " |")
+        lines.append(f"| {r['entry']}{' †' if r.get('superseded') else ''} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def markdown(result: dict) -> str:
     everything = result["rows"]
     rows = [r for r in everything if not r.get("tables")]
+    superseded = result.get("superseded", {})
     for r in everything:
+        r["superseded"] = superseded.get(r["entry"])
         if r["status"] == "done":
             lo, hi = r["pdms_ci95"]
             r["pdms_interval"] = f"[{lo:.3f}, {hi:.3f}]"
@@ -529,6 +549,7 @@ def markdown(result: dict) -> str:
              f"{result['wall_s']:.0f} s (runs done now; {result['runs_wall_s']:.0f} s over all runs recorded). "
              "Means over seeds +- their standard deviation; the PDMS interval is a 95 % bootstrap over scenes "
              "of the seed-averaged per-scene PDMS. Bold: best of the column.", "",
+             *[line for name, why in superseded.items() for line in (f"† `{name}`: {why}", "")],
              "## PDMS (NAVSIM v1, `tab:sota_navsim`)", "",
              _table(rows, [("trajectories", "#traj"), ("anchors", "anchors"), ("v1_nc", "NC"), ("v1_dac", "DAC"),
                            ("v1_ep", "EP"), ("v1_ttc", "TTC"), ("v1_c", "Comf."), ("pdms", "PDMS"),
@@ -542,6 +563,13 @@ def markdown(result: dict) -> str:
              _table(rows, [(k, k[3:].replace("_at_", " @ ")) for k in OPEN_LOOP]), "",
              "## Multi-modal (against the world's true futures)", "",
              _table(rows, [(k, k.replace("mm_", "")) for k in MULTIMODAL]), "",
+             "## Mode selection: PDMS of the most probable mode, of the best scored mode (oracle) and the "
+             "probability-weighted PDMS; argmax accuracy (the most probable mode is the one nearest the logged "
+             "expert); Spearman's rho of p_k and -CE_k (MAP-World's world model). '-': n/a (a single-mode "
+             "planner, no world model, or a run recorded before the column existed)", "",
+             _table(rows, [("mm_selected_pdms", "selected"), ("mm_oracle_pdms", "oracle"),
+                           ("mm_weighted_pdms", "weighted"), ("mm_argmax_accuracy", "argmax acc."),
+                           ("mm_p_ce_spearman", "rho(p, -CE)")], std=True), "",
              "## Inputs (`tab:sota_qualitative`) and size", "",
              _table(rows, [("camera", "camera"), ("lidar", "LiDAR"), ("ego_status", "ego status"),
                            ("history", "history"), ("perception_labels", "perception labels"),

@@ -35,8 +35,28 @@ def test_samples_match_the_contract(tiny_world, split):
     f, t = sample["features"], sample["targets"]
     assert np.allclose(f["history"][-1], 0.0) and f["ego_status"][:4].sum() == 1
     assert set(np.unique(t["bev_semantic"])) <= set(range(7))
-    assert t["future_bev_semantic"].shape == (2, 32, 64)
+    assert t["future_bev_semantic"].shape == t["future_frame_bev_semantic"].shape == (2, 32, 64)
+    assert set(np.unique(t["future_frame_bev_semantic"])) <= set(range(7))
     assert t["agent_labels"].sum() == np.abs(t["agent_states"]).sum(1).astype(bool).sum()
+
+
+def test_the_future_frame_target_is_drawn_where_the_expert_is_at_that_time(tiny_world):
+    """targets.future_frame_bev_semantic (MAP-World's B_semantic^(T_f)) is the BEV map of the frame
+    at each horizon in the ego frame of the expert's pose then: drawn again around that pose, it is
+    the same map; the current-frame target (WoTE's) differs from it wherever the ego has moved."""
+    from mapworld.data.world.generator import K_NOW
+    from mapworld.data.world.traffic import DT
+
+    plan, _sim, _roll, agents, ego, _ = tiny_world.draw("val", 3)
+    sample = tiny_world.sample("val", 3)
+    for i, horizon in enumerate(tiny_world.config.future_bev_horizons):
+        k = K_NOW + int(round(horizon / DT))
+        redrawn = tiny_world.bev_semantic(tiny_world.bev_map_layers(plan, ego[k]), agents, k, ego[k])
+        assert np.array_equal(sample["targets"]["future_frame_bev_semantic"][i], redrawn)
+        moved = float(np.hypot(*(ego[k, :2] - ego[K_NOW, :2])))
+        if moved > 5.0:
+            assert np.mean(sample["targets"]["future_frame_bev_semantic"][i]
+                           != sample["targets"]["future_bev_semantic"][i]) > 0.02, (horizon, moved)
 
 
 def test_validator_names_the_offending_key(tiny_world):

@@ -172,6 +172,20 @@ def test_ablation_rows_go_to_their_tables_and_the_best_value_is_marked():
     assert "**0.800 +- 0.010**" in ablation and "| base | 0.700 +- 0.010" in ablation
     inputs = main.split("## Inputs")[1].split("\n## ")[0]
     assert "**7.500** | 1350.000 |" in inputs  # latency is ranked, fit time (a wall time) is not
+    # rows of runs made by code that has changed since (results/<board>/superseded.json) are marked
+    md = markdown({**result, "superseded": {"tf": "made before the confidence fix"}})
+    assert "| tf † |" in md and "† `tf`: made before the confidence fix" in md and "| noise_3 † |" not in md
+
+
+def test_the_shipped_leaderboard_marks_the_entries_its_code_superseded():
+    from mapworld.leaderboard import superseded_entries
+
+    board = ROOT / "results" / "leaderboard"
+    marked = superseded_entries(board)
+    assert {"map_world", "map_only"} <= set(marked)
+    assert json.loads((board / "leaderboard.json").read_text())["superseded"] == marked
+    md = (board / "leaderboard.md").read_text()
+    assert "| map_world † |" in md and "| map_only † |" in md
 
 
 def test_config_hash_reads_content_and_old_records_move_to_it(tmp_path, monkeypatch):

@@ -81,7 +81,7 @@ def test_world_model_loss_reaches_the_confidences_and_the_trajectory_residuals(t
         out = model.plan(train_batch)
         wm = model.loss(out, train_batch)  # terms are detached; differentiate the world-model term itself
         assert float(wm["world_model"]) > 0
-        future = train_batch["targets"]["future_bev_semantic"][:, model.horizon_index]
+        future = train_batch["targets"][model.world_model_key][:, model.horizon_index]
         term = path_integral_loss(out["future_bev_semantic"], out["path_weights"], future)
         last = model.planner.refinements[-1]
         cls, reg = torch.autograd.grad(term, [last.cls[-1].weight, last.reg[-1].weight], allow_unused=True)
@@ -136,13 +136,15 @@ def test_noise_makes_the_modes_cover_the_true_futures_better_than_noise_zero(mul
     """160 steps on targets drawn from each scene's true futures (the log and the K_gt
     alternatives), then the metric suite's multi-modal metrics: with noise 1 the modes are metres
     apart and cover the futures (coverage, min ADE over them) better than noise 0, whose K modes
-    are copies of one trajectory (eq. 6: q^(k) = q~ + psi(0) for every k)."""
+    are copies of one trajectory (eq. 6: q^(k) = q~ + psi(0) for every k). The noise is the
+    planner's, so the world model is left out (it would only slow the run)."""
     batch0 = multimodal_batch
     futures = true_futures(batch0["targets"]["trajectory"], batch0["targets"]["alt_trajectories"])
     scores = {}
     for noise in (1.0, 0.0):
         torch.manual_seed(0)
-        model = create_model("map_world", **SMALL, noise_scale=noise, num_modes=6, trajectory_decoder_layers=2)
+        model = create_model("map_world", **SMALL, noise_scale=noise, num_modes=6, trajectory_decoder_layers=2,
+                             world_model=False)
         opt = torch.optim.AdamW(model.parameters(), lr=5e-4)
         g = torch.Generator().manual_seed(0)
         for _ in range(160):
@@ -211,3 +213,91 @@ def test_checkpoint_round_trip_gives_the_same_modes(tmp_path, train_batch):
         a, b = model.plan(train_batch), loaded.plan(train_batch)
     assert loaded.hparams.profile == "tiny" and loaded.hparams.future_bev_horizons == (2.0, 4.0)
     assert torch.equal(a["modes"], b["modes"]) and torch.equal(a["mode_probs"], b["mode_probs"])
+
+
+def _psi_inputs(model, batch, runs: int = 2) -> list[torch.Tensor]:
+    seen = []
+    handle = model.planner.psi.register_forward_pre_hook(lambda _m, args: seen.append(args[0].detach().clone()))
+    with torch.no_grad():
+        for _ in range(runs):
+            model.plan(batch)
+    handle.remove()
+    return seen
+
+
+def test_training_draws_fresh_noise_and_evaluation_uses_the_seeded_draws(train_batch):
+    """Eq. 6: z^(k) ~ N(0, I) in training, drawn per sample and mode; evaluation uses the fixed draws
+    of ``noise_seed``, so plans are reproducible (asserted on psi's input, which dropout cannot change)."""
+    torch.manual_seed(0)
+    model = create_model("map_only", **SMALL, noise_scale=3.0, noise_seed=5)
+    first, second = _psi_inputs(model.train(), train_batch)
+    b, k = len(train_batch["meta"]["token"]), model.hparams.num_modes
+    assert first.shape == (b, k, model.hparams.noise_dim) and not torch.equal(first, second)
+    assert not torch.equal(first[0], first[1])  # per sample, not one draw for the batch
+    assert abs(float(first.std()) - 3.0) < 0.3  # the noise factor scales N(0, I)
+    a, c = _psi_inputs(model.eval(), train_batch)
+    assert torch.equal(a, c) and torch.equal(a[0], 3.0 * model.planner.eval_noise)
+    assert torch.equal(a[0], a[1])
+    other = create_model("map_only", **SMALL, noise_scale=3.0, noise_seed=5).eval()
+    with torch.no_grad():  # the same seed gives the same evaluation noise in another process's model
+        assert torch.equal(other.planner.eval_noise, model.planner.eval_noise)
+
+
+def test_the_decoder_reads_the_history_waypoints_through_P(train_batch):
+    """P = [history waypoints, T_intent] is a context of every decoder layer (the paragraph before
+    eq. 7): with the mode queries held fixed, moving a history waypoint moves the modes."""
+    torch.manual_seed(0)
+    model = create_model("map_only", **SMALL).eval()
+    f = train_batch["features"]
+    b = len(f["history"])
+    intent = torch.zeros(b, 8, 3)
+    bev = torch.randn(b, model.hparams.d_model, 8, 8)
+    agents = torch.randn(b, 30, model.hparams.d_model)
+    queries = model.planner.mode_queries(f["history"].float())
+    model.planner.mode_queries = lambda _history: queries  # the queries no longer see the history
+    moved = f["history"].float().clone()
+    moved[:, 0, 1] += 3.0  # the pose 1.5 s ago, 3 m to the left
+    with torch.no_grad():
+        a = model.planner(f["history"].float(), intent, bev, agents)[-1][1]
+        c = model.planner(moved, intent, bev, agents)[-1][1]
+    assert (a - c).abs().max() > 1e-3
+    tokens = model.planner.path_context(f["history"].float(), intent)
+    assert tokens.shape == (b, 4 + 8, model.hparams.d_model)
+
+
+def test_world_model_target_defaults_to_the_future_frame_and_can_be_the_current_one(train_batch):
+    future = create_model("map_world", **SMALL)
+    current = create_model("map_world", **SMALL, world_model_target="current_frame")
+    assert "targets.future_frame_bev_semantic" in future.targets and future.world_model_key == "future_frame_bev_semantic"
+    assert "targets.future_bev_semantic" in current.targets and "targets.future_frame_bev_semantic" not in current.targets
+    with pytest.raises(ValueError, match="world_model_target='ego_box': choose one of"):
+        create_model("map_world", **SMALL, world_model_target="ego_box")
+    # the future map is decoded at the top-down map's resolution, not the 1 x 1 token grid of tiny
+    torch.manual_seed(0)
+    out = future.train().plan(train_batch)
+    assert future.backbone.lidar_anchors == (1, 1)
+    logits = out["future_bev_semantic"][0, 0, 0]  # (C, H, W)
+    assert logits.argmax(0).unique().numel() > 1 or logits.std(dim=(1, 2)).max() > 1e-4
+
+
+def test_a_training_set_without_the_world_model_target_stops_before_the_first_step(tmp_path):
+    """A cache or source that lacks the target (here a cache built without targets) fails in
+    on_fit_start with the key named, before any step is taken."""
+    import lightning as L
+
+    from mapworld.data.cache import write_cache
+    from mapworld.data.datamodule import DrivingDataModule, WorldSource
+
+    source = WorldSource(WorldConfig(train_size=4, val_size=4), "tiny", sensors=True)
+    spec = source.cache_spec("train", groups=("features", "meta"), shard_size=4)
+    write_cache(source.generator, spec, tmp_path / "train", workers=1, progress=False)
+    cached = WorldSource(WorldConfig(train_size=4, val_size=4), "tiny", sensors=True,
+                         cache={"train": str(tmp_path / "train")})
+    model = create_model("map_world", **SMALL)
+    steps = []
+    model.on_train_batch_start = lambda *_: steps.append(1)
+    trainer = L.Trainer(accelerator="cpu", max_steps=1, logger=False, enable_checkpointing=False,
+                        enable_progress_bar=False, num_sanity_val_steps=0, limit_val_batches=0)
+    with pytest.raises(ValueError, match=r"targets\.trajectory: missing .*mapworld data cache"):
+        trainer.fit(model, datamodule=DrivingDataModule(cached, batch_size=2))
+    assert not steps

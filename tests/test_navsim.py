@@ -359,6 +359,7 @@ def test_exported_world_reads_back_as_the_world_produced_it():
     assert a["scene.route_valid"]["max"] <= 0.01  # at most 1 % of a sample's route points, at the ends
     assert a["targets.bev_semantic"]["mean"] < 5e-4 and a["targets.bev_semantic"]["max"] < 0.02
     assert a["targets.future_bev_semantic"]["mean"] < 5e-4
+    assert a["targets.future_frame_bev_semantic"]["mean"] < 5e-4  # drawn from the future frame's pose and boxes
     assert a["scene.expert_future_m"]["max"] < 0.25 and a["scene.ego_past_m"]["max"] < 0.25
     assert a["scene.oncoming_not_covered"]["max"] < 0.01  # the world's oncoming lanes lie off the route
     sensors = round_trip(8, profile="tiny", sensors=True)["agreement"]

@@ -153,6 +153,41 @@ def test_modes_are_weighted_by_their_probabilities():
     assert r["mm_weighted_pdms"].item() == pytest.approx(0.75)
 
 
+def test_mode_selection_diagnostics_name_the_selected_the_oracle_and_the_nearest_mode():
+    """Three modes: off the road (most probable), the human's path, and a slow one. The selected mode
+    scores 0, the oracle 1; the most probable mode is not the one nearest the logged expert; with a
+    world model's CE per mode, rho(p, -CE) is Spearman's of the two rankings."""
+    scene = _scene()
+    scene["drivable"][0, :, int((4.0 - G.y0) / G.res):] = False
+    off_road, good, slow = _poses(lambda t: 10.0 * t, lambda t: 2.0 * t), _plan(), _plan(speed=6.0)
+    modes = torch.cat([off_road, good, slow])[None]
+    probs = torch.tensor([[0.5, 0.3, 0.2]])
+    r = _score(off_road, scene, modes=modes, mode_probs=probs, mode_world_ce=torch.tensor([[3.0, 1.0, 2.0]]))
+    assert r["mm_selected_pdms"].item() == 0.0 and r["mm_oracle_pdms"].item() == pytest.approx(1.0)
+    assert r["mm_argmax_accuracy"].item() == 0.0
+    assert r["mm_p_ce_spearman"].item() == pytest.approx(-0.5)  # ranks (3, 2, 1) against (1, 3, 2)
+    agree = _score(good, scene, modes=modes[:, [1, 2, 0]], mode_probs=probs,
+                   mode_world_ce=torch.tensor([[1.0, 2.0, 3.0]]))
+    assert agree["mm_argmax_accuracy"].item() == 1.0 and agree["mm_p_ce_spearman"].item() == pytest.approx(1.0)
+    assert agree["mm_selected_pdms"].item() == pytest.approx(1.0)
+    assert math.isnan(_score(good, scene, modes=modes, mode_probs=probs)["mm_p_ce_spearman"].item())
+
+
+def test_single_mode_planners_have_no_mode_diagnostics(tmp_path):
+    """n/a, not 0: a planner without modes leaves every mode column out of the CSV and the summary."""
+    import csv
+    import json
+
+    from mapworld.metrics.scorer import MODE_KEYS, DrivingScore
+
+    metric = DrivingScore()
+    metric.update(_plan(), _scene(), {"token": ["a"], "scenario_type": ["cruise"]})
+    metric.write(tmp_path)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    header = next(csv.reader((tmp_path / "per_scene.csv").open()))
+    assert not set(MODE_KEYS) & (set(summary) | set(header))
+
+
 def _batch(scene, n):
     return {k: torch.cat([v] * n) if isinstance(v, torch.Tensor) else v for k, v in scene.items()}
 

@@ -126,6 +126,13 @@ def test_reward_heads_are_supervised_with_the_scorers_sub_scores(tiny_files):
     assert torch.allclose(terms["sim_reward"], 5 * bce, atol=1e-5)
     assert out["sim_rewards"].shape == (3, K, 5) and out["imitation"].shape == (3, K)
     assert out["bev_semantic"].shape == out["future_bev_semantic"].shape == (3, 8, 32, 64)
+    # WoTE's future map is the current frame's with the future agents (its ego box painted at the anchor),
+    # not MAP-World's future-frame target: changing the latter leaves the loss alone
+    assert "targets.future_bev_semantic" in model.targets and "targets.future_frame_bev_semantic" not in model.targets
+    for key, changes in (("future_frame_bev_semantic", False), ("future_bev_semantic", True)):
+        other = {**batch, "targets": {**batch["targets"], key: torch.zeros_like(batch["targets"][key])}}
+        value = model.loss(out, other)["future_bev_semantic"]
+        assert bool(value != terms["future_bev_semantic"]) == changes, key
     terms["loss"].backward()
     for head in model.sim_reward_heads:
         assert head[0].weight.grad.abs().sum() > 0

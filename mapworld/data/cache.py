@@ -69,7 +69,7 @@ def _codec(key: str) -> str:
     leaf = key.rsplit(".", 1)[-1].removeprefix("future_")
     if leaf in _SCALED:
         return leaf
-    if leaf in ("bev_semantic", "future_bev_semantic", "agent_class"):
+    if leaf in ("bev_semantic", "future_bev_semantic", "frame_bev_semantic", "agent_class"):
         return "uint8"
     return "raw"
 

@@ -93,7 +93,10 @@ SPEC: tuple[Key, ...] = (
     Key("targets", "bev_semantic", ("H", "W"), "int64", "always",
         "NAVSIM's 7 classes; row = x / res (0 .. forward), column = y / res + W / 2"),
     Key("targets", "future_bev_semantic", ("NH", "H", "W"), "int64", "always",
-        "bev_semantic with agents at t = future_bev_horizons (default 2, 4 s), same frame"),
+        "bev_semantic with agents at t = future_bev_horizons (default 2, 4 s), same frame (WoTE's target)"),
+    Key("targets", "future_frame_bev_semantic", ("NH", "H", "W"), "int64", "always",
+        "BEV semantic map of the frame at t = future_bev_horizons, in the ego frame of the expert's pose "
+        "then: map and agents, no ego box (MAP-World's B_semantic^(T_f), eq. 12)"),
     Key("targets", "alt_trajectories", ("K", 8, 3), "float32", "eval",
         "alternative expert futures (re-drawn hidden parameters, same past)"),
     # scene: scoring context, independent of the profile; rasters 0.25 m, x in [-24, 104), y in [-56, 56)
@@ -145,7 +148,7 @@ def keys_for(evaluation: bool, sensors: bool = False, future_sensors: bool = Fal
 def _get(sample: dict, key: Key):
     node = sample.get(key.group)
     if not isinstance(node, dict):
-        raise ContractError(f"{key.group}: missing group")
+        raise ContractError(f"{key.path}: missing (the sample has no {key.group} group)")
     for part in key.name.split("."):
         if not isinstance(node, dict) or part not in node:
             raise ContractError(f"{key.path}: missing")

@@ -134,6 +134,10 @@ PROFILES = {
     # tests only
     "tiny": SensorProfile("tiny", 32, 64, 1.0, camera_width=128, camera_height=32, lidar_pixels_per_meter=0.5,
                           lidar=LidarConfig(beams=16, azimuth_steps=256), ground_texture_res=0.8),
+    # benchmarks of the BEV world model (mapworld bench world-model-target): tiny's rig and BEV target with the
+    # paper's LiDAR grid, so the backbone's BEV branch has the paper's 8 x 8 tokens
+    "tiny_bev8": SensorProfile("tiny_bev8", 32, 64, 1.0, camera_width=128, camera_height=32, lidar_pixels_per_meter=4.0,
+                               lidar=LidarConfig(beams=16, azimuth_steps=256), ground_texture_res=0.8),
 }
 
 

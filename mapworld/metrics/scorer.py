@@ -98,12 +98,12 @@ def _masked_best(s: dict, closed: dict, multiplier) -> torch.Tensor:
 
 def score_plans(plan, scene: dict, prev_plan=None, prev_state: torch.Tensor | None = None, modes=None,
                 mode_probs: torch.Tensor | None = None, closed: dict | None = None, human_penalty_filter: bool = True,
-                max_modes: int = MAX_SCORED_MODES, epdms: bool = True) -> dict:
+                max_modes: int = MAX_SCORED_MODES, epdms: bool = True, mode_world_ce: torch.Tensor | None = None) -> dict:
     """Per-scene scores (B,) float64 for plans (B, 8, 3) in each sample's frame.
 
     Returns every key of :data:`SCORE_KEYS`, ``reason`` (list of str), and with ``modes``
-    (B, M, 8, 3) also ``mm_weighted_pdms``: the PDMS of the ``max_modes`` most probable modes
-    weighted by their renormalised probabilities (``mode_probs``, uniform when absent).
+    (B, M, 8, 3) also the diagnostics of :data:`MODE_KEYS` (:func:`mode_scores`; ``mode_probs``
+    uniform when absent, ``mode_world_ce`` a world model's per-mode cross-entropy).
     ``prev_plan`` (B, 8, 3) is the plan made on the frame 0.5 s earlier, in that frame, and
     ``prev_state`` (B, 11) its initial state (``features.prev.ego_state``); without them EC is NaN
     and EPDMS divides by 14. ``closed`` takes a precomputed :func:`pdm_closed` result (NAVSIM's
@@ -121,7 +121,7 @@ def score_plans(plan, scene: dict, prev_plan=None, prev_state: torch.Tensor | No
     if not epdms:
         s = sub_scores(simulate(plan, initial), scene)
         out = v1_aggregate(s, _masked_best(s, closed["v1"], v1_multiplier))
-        return _finish(out, rejected, reasons, scene, modes, mode_probs, closed, max_modes)
+        return _finish(out, rejected, reasons, scene, modes, mode_probs, closed, max_modes, mode_world_ce)
     proposals, starts = [plan, human_plan(scene)], [initial, initial]
     if prev_plan is not None:
         if prev_state is None:
@@ -145,13 +145,13 @@ def score_plans(plan, scene: dict, prev_plan=None, prev_state: torch.Tensor | No
                 reasons[i] = "; ".join(x for x in (reasons[i], r) if x)
     filtered = human_filter(s, human) if human_penalty_filter else s
     out.update(v2_aggregate(filtered, ec=ec, ep=ep))
-    return _finish(out, rejected, reasons, scene, modes, mode_probs, closed, max_modes)
+    return _finish(out, rejected, reasons, scene, modes, mode_probs, closed, max_modes, mode_world_ce)
 
 
-def _finish(out, rejected, reasons, scene, modes, mode_probs, closed, max_modes) -> dict:
-    """Add the mode-weighted PDMS, zero the scores of rejected plans, attach the reasons."""
+def _finish(out, rejected, reasons, scene, modes, mode_probs, closed, max_modes, mode_world_ce=None) -> dict:
+    """Add the multi-mode diagnostics, zero the scores of rejected plans, attach the reasons."""
     if modes is not None:
-        out["mm_weighted_pdms"] = mode_weighted_pdms(modes, mode_probs, scene, closed, max_modes)
+        out.update(mode_scores(modes, mode_probs, scene, closed, max_modes, mode_world_ce))
     for k, v in out.items():
         out[k] = torch.where(rejected, torch.zeros_like(v), v)
     out["reason"] = reasons
@@ -173,22 +173,51 @@ def candidate_scores(candidates: torch.Tensor, scene: dict, closed: dict) -> dic
     return {k: torch.where(rejected, torch.zeros_like(v), v).reshape(b, m) for k, v in out.items()}
 
 
-def mode_weighted_pdms(modes: torch.Tensor, probs: torch.Tensor | None, scene: dict, closed: dict,
-                       max_modes: int = MAX_SCORED_MODES) -> torch.Tensor:
-    """``sum_m p_m PDMS(mode_m)`` (B,) over the ``max_modes`` most probable modes, p renormalised.
+MODE_KEYS = ("mm_weighted_pdms", "mm_selected_pdms", "mm_oracle_pdms", "mm_argmax_accuracy", "mm_p_ce_spearman")
 
-    Invalid modes score 0. PDM-Closed is shared with the main plan, so the cost is one
-    simulation per scored mode.
+
+def rank_correlation(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Spearman's rho per row of (B, M) tensors: the Pearson correlation of the ranks (ties broken by
+    order; exact ties among probabilities or cross-entropies do not occur in practice). NaN for M < 2."""
+    ranks = [x.double().argsort(-1).argsort(-1).double() for x in (a, b)]
+    ra, rb = (r - r.mean(-1, keepdim=True) for r in ranks)
+    return (ra * rb).sum(-1) / (ra.square().sum(-1) * rb.square().sum(-1)).sqrt()
+
+
+def mode_scores(modes: torch.Tensor, probs: torch.Tensor | None, scene: dict, closed: dict,
+                max_modes: int = MAX_SCORED_MODES, mode_world_ce: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """The multi-mode diagnostics (B,) of :data:`MODE_KEYS` for modes (B, M, 8, 3) with
+    probabilities (B, M) (uniform when absent):
+
+    * ``mm_weighted_pdms``: ``sum_m p_m PDMS(mode_m)`` over the ``max_modes`` most probable modes,
+      p renormalised; ``mm_selected_pdms``: the PDMS of the most probable mode; ``mm_oracle_pdms``:
+      the best PDMS among the scored modes (one simulation per scored mode; PDM-Closed is shared
+      with the plan);
+    * ``mm_argmax_accuracy``: 1 where the most probable mode is the mode nearest the logged expert
+      (mean xy distance over 0.5 ... 4 s of ``scene.expert_future``), over all M modes;
+    * ``mm_p_ce_spearman``: with ``mode_world_ce`` (B, M), a world model's cross-entropy per mode
+      (MAP-World), Spearman's rho between p_m and -CE_m; NaN otherwise.
+    Invalid modes score 0. A single mode has no selection to diagnose: every key is NaN (n/a).
     """
     b, m = modes.shape[:2]
+    if m < 2:
+        return {key: torch.full((b,), math.nan, dtype=torch.float64) for key in MODE_KEYS}
     if probs is None:
         probs = torch.full((b, m), 1.0 / m, dtype=torch.float64)
-    probs = probs.double().cpu()
+    probs, modes = probs.double().cpu(), modes.double().cpu()
     k = min(max_modes, m)
     top_p, top_i = probs.topk(k, dim=1)
     top_p = top_p / top_p.sum(1, keepdim=True).clamp(min=1e-12)
-    picked = torch.gather(modes.double().cpu(), 1, top_i[..., None, None].expand(-1, -1, *modes.shape[2:]))
-    return (candidate_scores(picked, scene, closed)["pdms"] * top_p).sum(1)
+    picked = torch.gather(modes, 1, top_i[..., None, None].expand(-1, -1, *modes.shape[2:]))
+    pdms = candidate_scores(picked, scene, closed)["pdms"]
+    expert = human_plan(scene).cpu()[:, None, :, :2]
+    nearest = torch.linalg.vector_norm(modes[..., :2] - expert, dim=-1).mean(-1).argmin(-1)
+    spearman = torch.full((b,), math.nan, dtype=torch.float64)
+    if mode_world_ce is not None:
+        spearman = rank_correlation(probs, -mode_world_ce.double().cpu())
+    return {"mm_weighted_pdms": (pdms * top_p).sum(1), "mm_selected_pdms": pdms[:, 0],
+            "mm_oracle_pdms": pdms.amax(1), "mm_argmax_accuracy": (top_i[:, 0] == nearest).double(),
+            "mm_p_ce_spearman": spearman}
 
 
 # -- torchmetrics wrapper and export ------------------------------------------------------------
@@ -226,22 +255,20 @@ class DrivingScore(Metric):
         # not ``self.epdms``: that name is the state of the per-scene EPDMS values below
         self.human_penalty_filter, self.with_epdms = human_penalty_filter, epdms
         self.max_modes = max_modes
-        for key in SCORE_KEYS + ("mm_weighted_pdms",):
+        for key in SCORE_KEYS + MODE_KEYS:
             self.add_state(key, default=[], dist_reduce_fx="cat")
         for key in TEXT_BYTES:
             self.add_state(key, default=[], dist_reduce_fx="cat")
 
     def update(self, plan, scene: dict, meta: dict | None = None, prev_plan=None,
                prev_state: torch.Tensor | None = None, modes=None, mode_probs=None,
-               closed: dict | None = None) -> dict:
+               closed: dict | None = None, mode_world_ce: torch.Tensor | None = None) -> dict:
         """Score one batch; returns its per-scene result (as :func:`score_plans`)."""
         r = score_plans(plan, scene, prev_plan, prev_state, modes, mode_probs, closed, self.human_penalty_filter,
-                        self.max_modes, self.with_epdms)
+                        self.max_modes, self.with_epdms, mode_world_ce)
         b = len(r["reason"])
-        for key in SCORE_KEYS:  # v2 keys are NaN when scored with epdms=False
+        for key in SCORE_KEYS + MODE_KEYS:  # v2 keys are NaN with epdms=False, mode keys n/a (NaN) without modes
             getattr(self, key).append(r.get(key, torch.full((b,), math.nan, dtype=torch.float64)).to(self.device))
-        mm = r.get("mm_weighted_pdms", torch.full((b,), math.nan, dtype=torch.float64))
-        self.mm_weighted_pdms.append(mm.to(self.device))
         meta = meta or {}
         texts = {"token": meta.get("token", [""] * b), "scenario_type": meta.get("scenario_type", [""] * b),
                  "reason": r["reason"]}
@@ -260,7 +287,7 @@ class DrivingScore(Metric):
 
     def _means(self) -> dict[str, torch.Tensor]:
         out = {}
-        for key in SCORE_KEYS + ("mm_weighted_pdms",):
+        for key in SCORE_KEYS + MODE_KEYS:
             v = self._values(key).double()
             present = v[~torch.isnan(v)]
             if len(present) or key in SCORE_KEYS:
@@ -272,11 +299,10 @@ class DrivingScore(Metric):
     def rows(self) -> list[dict]:
         """One dict per scene: token, scenario_type, every score key, reason (this process's view
         after ``sync``; call inside ``sync_context`` under DDP, as :meth:`write` does)."""
-        cols = {key: self._values(key).double().tolist() for key in SCORE_KEYS + ("mm_weighted_pdms",)}
+        cols = {key: self._values(key).double().tolist() for key in SCORE_KEYS + MODE_KEYS}
         text = {key: decode_text(self._values(key)) for key in TEXT_BYTES}
         n = len(text["token"])
-        keys = SCORE_KEYS + (("mm_weighted_pdms",) if any(not math.isnan(x) for x in cols["mm_weighted_pdms"])
-                             else ())
+        keys = SCORE_KEYS + tuple(k for k in MODE_KEYS if any(not math.isnan(x) for x in cols[k]))
         return [{"token": text["token"][i], "scenario_type": text["scenario_type"][i],
                  **{k: cols[k][i] for k in keys}, "reason": text["reason"][i]} for i in range(n)]
 

@@ -26,13 +26,14 @@ class MetricSuite(torch.nn.Module):
 
     def update(self, batch: dict, output: dict, earlier: tuple[torch.Tensor, torch.Tensor] | None = None,
                closed: dict | None = None) -> None:
-        """``output``: a planner's (``trajectory``, optional ``modes`` / ``mode_probs``); ``earlier``:
+        """``output``: a planner's (``trajectory``, optional ``modes`` / ``mode_probs`` / ``mode_world_ce``,
+        see :func:`~mapworld.metrics.scorer.mode_scores`); ``earlier``:
         (plan, initial state) on the frame 0.5 s earlier, for EC; ``closed``: a PDM-Closed result
         already computed for these scenes."""
         plan, modes, probs = output["trajectory"], output.get("modes"), output.get("mode_probs")
         self.scores.update(plan, batch["scene"], batch["meta"], prev_plan=None if earlier is None else earlier[0],
                            prev_state=None if earlier is None else earlier[1], modes=modes, mode_probs=probs,
-                           closed=closed)
+                           closed=closed, mode_world_ce=output.get("mode_world_ce"))
         self.openloop.update(plan, batch["targets"]["trajectory"], batch["scene"], modes=modes)
         if "alt_trajectories" in batch["targets"]:
             self.multimodal.update(plan[:, None] if modes is None else modes, batch["targets"]["trajectory"],

@@ -82,17 +82,20 @@ def multimodal_trajectory_loss(logits: torch.Tensor, modes: torch.Tensor, target
     return cls, F.l1_loss(chosen, target)
 
 
-def path_integral_loss(future_logits: torch.Tensor, path_weights: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """MAP-World eq. 12-13: sum_k p_k CE(B^_k, B_gt), averaged over the batch.
-
-    ``future_logits`` (B, M, NH, C, H, W) are the world model's future BEV semantics for M
-    trajectories at NH horizons, ``path_weights`` (B, M) their weights p_k and ``target``
-    (B, NH, H, W) the true future maps; CE is the mean over pixels and horizons of each path.
-    """
+def path_cross_entropy(future_logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """CE_k of MAP-World eq. 12 per path (B, M): ``future_logits`` (B, M, NH, C, H, W) are the world
+    model's future BEV semantics for M trajectories at NH horizons, ``target`` (B, NH, H, W) the true
+    future maps; the mean over pixels and horizons of each path."""
     b, m, nh, c, h, w = future_logits.shape
     expanded = target[:, None].expand(b, m, nh, h, w).reshape(-1, h, w)
     ce = F.cross_entropy(future_logits.reshape(-1, c, h, w), expanded, reduction="none")
-    per_path = ce.reshape(b, m, -1).mean(-1)
+    return ce.reshape(b, m, -1).mean(-1)
+
+
+def path_integral_loss(future_logits: torch.Tensor, path_weights: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """MAP-World eq. 12-13: sum_k p_k CE_k (:func:`path_cross_entropy`), averaged over the batch;
+    ``path_weights`` (B, M) are the weights p_k."""
+    per_path = path_cross_entropy(future_logits, target)
     return (path_weights.to(per_path.dtype) * per_path).sum(-1).mean()
 
 

@@ -65,7 +65,13 @@ from torch import nn
 from ..data.contract import Dims
 from ..data.profiles import get_profile
 from ..data.world.config import WorldConfig
-from .losses import CONFIDENCE_LOSSES, closest_mode, multimodal_trajectory_loss, path_integral_loss
+from .losses import (
+    CONFIDENCE_LOSSES,
+    closest_mode,
+    multimodal_trajectory_loss,
+    path_cross_entropy,
+    path_integral_loss,
+)
 from .mode_decoder import BEV_RANGE, ModeDecoderLayer, ModeRefinement, PlanningBEV
 from .planner import PlannerOutput
 from .recipes import Recipe
@@ -73,6 +79,7 @@ from .registry import register_model
 from .transfuser import NUM_POSES, TransFuser
 
 HISTORY_POSES = 4  # features.history: t = -1.5 ... 0 s (docs/contract.md)
+WORLD_MODEL_TARGETS = {"future_frame": "future_frame_bev_semantic", "current_frame": "future_bev_semantic"}
 FUTURE_SECONDS = NUM_POSES * 0.5
 
 
@@ -91,10 +98,11 @@ class MaskedActionPlanner(nn.Module):
 
     def __init__(self, num_modes: int, layers: int, d_model: int = 256, heads: int = 8, d_ffn: int = 1024,
                  history_steps: int = HISTORY_POSES, future_steps: int = NUM_POSES, history_layers: int = 1,
-                 noise_scale: float = 1.0, noise_dim: int = 64, noise_seed: int = 0, resample_noise: bool = False,
-                 residual_scale: float = 8.0, dropout: float = 0.1):
+                 noise_scale: float = 1.0, noise_dim: int = 64, noise_seed: int = 0, resample_noise: bool = True,
+                 residual_scale: float = 8.0, dropout: float = 0.1, detach_confidence: bool = False):
         super().__init__()
         self.num_modes, self.noise_scale, self.future_steps = num_modes, noise_scale, future_steps
+        self.detach_confidence = detach_confidence
         self.resample_noise, self.residual_scale = resample_noise, residual_scale
         self.history_embedding = _mlp(4, d_model)  # [tau_t, delta tau_t] in R^4 (eq. 4)
         self.time_embedding = nn.Parameter(torch.randn(history_steps + future_steps, d_model) * 0.02)
@@ -106,8 +114,9 @@ class MaskedActionPlanner(nn.Module):
         self.psi = _mlp(noise_dim, d_model)  # eq. 6
         self.register_buffer("eval_noise", torch.randn(num_modes, noise_dim,
                                                        generator=torch.Generator().manual_seed(noise_seed)))
-        self.layers = nn.ModuleList(ModeDecoderLayer(d_model, heads, d_ffn, future_steps, BEV_RANGE, dropout)
-                                    for _ in range(layers))
+        self.path_embedding = _mlp(4, d_model)  # P's waypoints (x, y, cos h, sin h) -> context tokens (eq. 7)
+        self.layers = nn.ModuleList(ModeDecoderLayer(d_model, heads, d_ffn, future_steps, BEV_RANGE, dropout,
+                                                     context_attention=True) for _ in range(layers))
         self.refinements = nn.ModuleList(ModeRefinement(d_model, future_steps) for _ in range(layers))
 
     def mode_queries(self, history: torch.Tensor) -> torch.Tensor:
@@ -119,21 +128,36 @@ class MaskedActionPlanner(nn.Module):
         mask = (self.mask_token + self.time_embedding[th:]).expand(b, -1, -1)
         q_traj = self.mask_decoder(torch.cat([h, mask], dim=1))  # Q_traj = [H, Mask] (eq. 5)
         q = self.fusion(q_traj.flatten(1))
+        return q[:, None] + self.psi(self.noise(b, q.device, q.dtype))
+
+    def noise(self, batch: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+        """The noise factor times z^(k) (B, K, noise_dim), the input of psi (eq. 6): in training drawn
+        afresh from N(0, I) for every sample and mode (``resample_noise``); in evaluation the fixed
+        draws of ``noise_seed`` (the buffer ``eval_noise``), so a plan is reproducible."""
         if self.training and self.resample_noise:
-            z = torch.randn(b, self.num_modes, self.eval_noise.shape[1], device=q.device, dtype=q.dtype)
+            z = torch.randn(batch, self.num_modes, self.eval_noise.shape[1], device=device, dtype=dtype)
         else:
-            z = self.eval_noise.to(q.dtype).expand(b, -1, -1)
-        return q[:, None] + self.psi(self.noise_scale * z)
+            z = self.eval_noise.to(dtype).expand(batch, -1, -1)
+        return self.noise_scale * z
+
+    def path_context(self, history: torch.Tensor, intent: torch.Tensor) -> torch.Tensor:
+        """P = [history waypoints, T_intent] (the paragraph before eq. 7) as (B, T_h + T_f, d) tokens
+        the decoder cross-attends to: each pose (x, y) / ``BEV_RANGE``, cos h, sin h, embedded, plus its
+        time position."""
+        poses = torch.cat([history, intent], dim=1)
+        xy, heading = poses[..., :2] / BEV_RANGE, poses[..., 2:3]
+        return self.path_embedding(torch.cat([xy, heading.cos(), heading.sin()], -1)) + self.time_embedding
 
     def forward(self, history: torch.Tensor, intent: torch.Tensor, bev: torch.Tensor,
                 agents: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
         modes = self.mode_queries(history)
+        context = self.path_context(history, intent)
         base = intent[:, None, :, :2]  # the future part of P
         points = base.expand(-1, self.num_modes, -1, -1)
         outputs = []
         for layer, refine in zip(self.layers, self.refinements, strict=True):
-            modes = layer(modes, points.detach(), bev, agents)
-            logits, poses = refine(modes)  # T_res, T_cls (eq. 7)
+            modes = layer(modes, points.detach(), bev, agents, context)
+            logits, poses = refine(modes, self.detach_confidence)  # T_res, T_cls (eq. 7)
             poses = torch.cat([self.residual_scale * poses[..., :2] + base, poses[..., 2:]], dim=-1)  # T = T_res + P
             outputs.append((logits, poses))
             points = poses[..., :2]
@@ -183,6 +207,27 @@ class PathIntegralWorldModel(nn.Module):
         return latents.reshape(b, m, nh, n, d)
 
 
+class FutureMapDecoder(nn.Module):
+    """Future BEV latents on the token grid (N, h * w, d) -> a top-down map (N, C, H4, W4) at the
+    resolution of the current one: each latent is linearly decoded into its own (H4 / h) x (W4 / w)
+    patch (depth to space), then a 3x3 conv + ReLU joins the patches. Unlike a bilinear upsampling of
+    the token grid, a single token can then carry the map's geometry at full resolution (a 5 m
+    shift of the ego is 1 / 13 of a token at the ``default`` profile)."""
+
+    def __init__(self, d_model: int, channels: int, grid: tuple[int, int], map_size: tuple[int, int]):
+        super().__init__()
+        if map_size[0] % grid[0] or map_size[1] % grid[1]:
+            raise ValueError(f"world model: the top-down map {map_size} is not a whole number of token cells {grid}")
+        self.grid, self.patch, self.channels = grid, (map_size[0] // grid[0], map_size[1] // grid[1]), channels
+        self.to_patches = nn.Linear(d_model, channels * self.patch[0] * self.patch[1])
+        self.join = nn.Sequential(nn.Conv2d(channels, channels, 3, padding=1), nn.ReLU(inplace=True))
+
+    def forward(self, latents: torch.Tensor) -> torch.Tensor:
+        (h, w), (ph, pw), c = self.grid, self.patch, self.channels
+        patches = self.to_patches(latents).reshape(len(latents), h, w, c, ph, pw)
+        return self.join(patches.permute(0, 3, 1, 4, 2, 5).reshape(len(latents), c, h * ph, w * pw))
+
+
 @register_model("map_world")
 class MAPWorld(TransFuser):
     """MAP-World (see the module docstring). Defaults are the paper's final model: K = 10 modes,
@@ -192,19 +237,20 @@ class MAPWorld(TransFuser):
                               weight_decay=1e-4, lr_schedule="cosine", epochs=100, global_batch=256, warmup_epochs=3)
 
     def __init__(self, num_modes: int = 10, trajectory_decoder_layers: int = 3, noise_scale: float = 1.0,
-                 noise_dim: int = 64, noise_seed: int = 0, resample_noise: bool = False,
+                 noise_dim: int = 64, noise_seed: int = 0, resample_noise: bool = True,
                  residual_scale: float = 8.0, history_steps: int = HISTORY_POSES,
                  history_layers: int = 1, world_model: bool = True, path_integral: bool = True,
                  world_model_mask_tokens: bool = True, world_model_layers: int = 2,
-                 world_model_horizons: tuple[float, ...] = (4.0,),
+                 world_model_horizons: tuple[float, ...] = (4.0,), world_model_target: str = "future_frame",
                  future_bev_horizons: tuple[float, ...] | None = None, world_model_weight: float = 1.0,
                  trajectory_weight: float = 12.0, trajectory_cls_weight: float = 10.0,
-                 trajectory_reg_weight: float = 8.0, confidence_loss: str = "focal", agent_class_weight: float = 10.0,
+                 trajectory_reg_weight: float = 8.0, confidence_loss: str = "focal", detach_confidence: bool = False,
+                 agent_class_weight: float = 10.0,
                  agent_box_weight: float = 1.0, bev_semantic_weight: float = 14.0, lr: float = 6e-4,
                  weight_decay: float = 1e-4, lr_schedule: str = "cosine", **kwargs):
         data_horizons = tuple(float(h) for h in (future_bev_horizons or WorldConfig.future_bev_horizons))
         _check_options(num_modes, trajectory_decoder_layers, noise_scale, history_steps, world_model_horizons,
-                       data_horizons, confidence_loss)
+                       data_horizons, confidence_loss, world_model_target)
         super().__init__(trajectory_weight=trajectory_weight, agent_class_weight=agent_class_weight,
                          agent_box_weight=agent_box_weight, bev_semantic_weight=bev_semantic_weight, lr=lr,
                          weight_decay=weight_decay, lr_schedule=lr_schedule, **kwargs)
@@ -217,21 +263,30 @@ class MAPWorld(TransFuser):
         self.planning_bev = PlanningBEV(h.d_model, h.bev_channels, self.backbone.lidar_anchors)
         self.planner = MaskedActionPlanner(num_modes, trajectory_decoder_layers, h.d_model, h.decoder_heads, h.d_ffn,
                                            history_steps, NUM_POSES, history_layers, noise_scale, noise_dim,
-                                           noise_seed, resample_noise, residual_scale)
+                                           noise_seed, resample_noise, residual_scale,
+                                           detach_confidence=detach_confidence)
         self.world_model = None
         if world_model:
             self.world_model = PathIntegralWorldModel(self.backbone.lidar_anchors, h.bev_channels,
                                                       len(world_model_horizons), h.d_model, h.decoder_heads,
                                                       h.d_ffn, world_model_layers, world_model_mask_tokens)
-            self.future_to_map = nn.Sequential(nn.Conv2d(h.d_model, h.bev_channels, 1), nn.ReLU(inplace=True))
+            p = get_profile(self.profile)
+            self.future_map = FutureMapDecoder(h.d_model, h.bev_channels, self.backbone.lidar_anchors,
+                                               (p.lidar_resolution // 4, p.lidar_resolution // 4))
 
     @property
     def inputs(self) -> tuple[str, ...]:
         return super().inputs + ("features.history",)
 
     @property
+    def world_model_key(self) -> str:
+        """The contract key of B_semantic^(T_f) (``world_model_target``): the future frame's map in the
+        expert's future pose (the paper's), or the current frame's map with the future agents."""
+        return WORLD_MODEL_TARGETS[self.hparams.world_model_target]
+
+    @property
     def targets(self) -> tuple[str, ...]:
-        return TransFuser.targets + (("targets.future_bev_semantic",) if self.world_model is not None else ())
+        return TransFuser.targets + ((f"targets.{self.world_model_key}",) if self.world_model is not None else ())
 
     @property
     def needs_bev_map(self) -> bool:
@@ -247,6 +302,17 @@ class MAPWorld(TransFuser):
         if self.world_model is None:
             raise ValueError(f"{type(self).__name__} was built with world_model=false: it imagines no future")
         return self._plan(batch, imagine_all=True)
+
+    def evaluation_plan(self, batch: dict) -> PlannerOutput:
+        """:meth:`plan` plus ``mode_world_ce`` (B, K): the world model's CE (eq. 12) of every mode against
+        its target, where the batch carries it (the p_k vs -CE_k rank correlation of the metric suite)."""
+        if self.world_model is None or self.world_model_key not in batch.get("targets", {}):
+            return self.plan(batch)
+        out = self._plan(batch, imagine_all=True)
+        future = out.pop("future_bev_semantic")
+        out.pop("path_weights")
+        target = batch["targets"][self.world_model_key][:, self.horizon_index]
+        return {**out, "mode_world_ce": path_cross_entropy(future, target)}
 
     def _plan(self, batch: dict, imagine_all: bool) -> PlannerOutput:
         perception = self.perceive(batch)
@@ -278,10 +344,7 @@ class MAPWorld(TransFuser):
             weights = torch.ones(len(modes), 1, device=modes.device, dtype=modes.dtype)
         latents = self.world_model(bev_tokens, bev_map, paths)  # (B, M, NH, n, d)
         b, m, nh, n, d = latents.shape
-        grid = latents.reshape(b * m * nh, *self.backbone.lidar_anchors, d).permute(0, 3, 1, 2)
-        future_map = F.interpolate(self.future_to_map(grid), size=bev_map.shape[2:], mode="bilinear",
-                                   align_corners=False)
-        semantics = self.bev_semantic_head(future_map)
+        semantics = self.bev_semantic_head(self.future_map(latents.reshape(b * m * nh, n, d)))
         return {"future_bev_semantic": semantics.reshape(b, m, nh, *semantics.shape[1:]), "path_weights": weights}
 
     def loss(self, output: PlannerOutput, batch: dict) -> dict[str, torch.Tensor]:
@@ -297,7 +360,7 @@ class MAPWorld(TransFuser):
         total = (h.trajectory_weight * (h.trajectory_cls_weight * cls_sum + h.trajectory_reg_weight * reg_sum)
                  + self.weighted_perception_loss(terms))
         if self.world_model is not None:
-            future = t["future_bev_semantic"][:, self.horizon_index]
+            future = t[self.world_model_key][:, self.horizon_index]
             terms["world_model"] = path_integral_loss(output["future_bev_semantic"], output["path_weights"], future)
             total = total + h.world_model_weight * terms["world_model"]
         return {"loss": total, **{k: v.detach() for k, v in terms.items()}}
@@ -312,9 +375,12 @@ class MAPOnly(MAPWorld):
 
 
 def _check_options(num_modes: int, layers: int, noise_scale: float, history_steps: int,
-                   horizons: tuple[float, ...], data_horizons: tuple[float, ...], confidence_loss: str) -> None:
+                   horizons: tuple[float, ...], data_horizons: tuple[float, ...], confidence_loss: str,
+                   world_model_target: str) -> None:
     if confidence_loss not in CONFIDENCE_LOSSES:
         raise ValueError(f"confidence_loss={confidence_loss!r}: choose one of {list(CONFIDENCE_LOSSES)}")
+    if world_model_target not in WORLD_MODEL_TARGETS:
+        raise ValueError(f"world_model_target={world_model_target!r}: choose one of {list(WORLD_MODEL_TARGETS)}")
     if num_modes < 1:
         raise ValueError(f"num_modes={num_modes}: need at least 1 mode")
     if layers < 1:

@@ -163,7 +163,9 @@ class ModeRefinement(nn.Module):
                                  nn.Linear(d_model, num_poses * 3))
         nn.init.constant_(self.cls[-1].bias, -math.log((1 - 0.01) / 0.01))
 
-    def forward(self, modes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, modes: torch.Tensor, detach_confidence: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """``detach_confidence``: the confidence reads the mode features without sending its gradient
+        back into them (it ranks the modes; the regression alone shapes them)."""
         b, k, _ = modes.shape
         poses = bound_heading(self.reg(modes).reshape(b, k, self.num_poses, 3))
-        return self.cls(modes).squeeze(-1), poses
+        return self.cls(modes.detach() if detach_confidence else modes).squeeze(-1), poses

@@ -105,6 +105,20 @@ class PlannerModule(L.LightningModule):
         profile = getattr(self, "profile", None)
         validate_keys(batch, paths, self.input_dims, context=f" (model built for profile {profile!r})" if profile else "")
 
+    def on_fit_start(self) -> None:
+        """Check the first training sample for every key :meth:`loss` and :meth:`plan` read before the first
+        step, so that data without a target (a cache written before the key existed, a source that cannot
+        build it) stops the run naming the key, not after the sanity check or mid-epoch."""
+        datamodule = getattr(self.trainer, "datamodule", None)
+        if not self.trainable or not hasattr(datamodule, "dataset"):
+            return
+        from ..data.contract import collate
+
+        sample = datamodule.dataset("train")[0]
+        hint = (" — the training data does not provide what this model learns from; a feature cache written "
+                "before the key existed must be rebuilt (`mapworld data cache ...`, docs/sensors.md)")
+        validate_keys(collate([sample]), self.inputs + self.targets, self.input_dims, context=hint)
+
     def configure_optimizers(self):
         """The shared recipe (see the module docstring)."""
         cls = torch.optim.AdamW if self.weight_decay > 0 else torch.optim.Adam
@@ -141,9 +155,14 @@ class PlannerModule(L.LightningModule):
                       batch_size=len(batch["meta"]["token"]))
         return total
 
+    def evaluation_plan(self, batch: dict) -> PlannerOutput:
+        """What validation and test score: :meth:`plan`, plus any per-scene diagnostics the metric suite
+        reads (never at inference; MAP-World adds ``mode_world_ce``, its world model's CE per mode)."""
+        return self.plan(batch)
+
     def _evaluate(self, batch: dict, stage: str) -> PlannerOutput:
         self.check_batch(batch)
-        out = self.plan(batch)
+        out = self.evaluation_plan(batch)
         # a privileged planner that ran PDM-Closed hands its result over (key "pdm_closed")
         self.metrics[stage].update(batch, out, self.plan_earlier(batch), closed=out.get("pdm_closed"))
         return out

@@ -68,7 +68,8 @@ def compare(world: dict, navsim: dict) -> dict[str, float]:
     out["targets.agent_states"] = float(np.abs(diff).max())
     out["targets.agent_labels"] = float(np.mean(wt["agent_labels"] != nt["agent_labels"]))
     out["targets.bev_semantic"] = float(np.mean(wt["bev_semantic"] != nt["bev_semantic"]))
-    out["targets.future_bev_semantic"] = float(np.mean(wt["future_bev_semantic"] != nt["future_bev_semantic"]))
+    for key in ("future_bev_semantic", "future_frame_bev_semantic"):
+        out[f"targets.{key}"] = float(np.mean(wt[key] != nt[key]))
     wf, nf = world["features"], navsim["features"]
     for key in ("ego_status", "history"):
         out[f"features.{key}"] = float(np.abs(wf[key] - nf[key]).max())

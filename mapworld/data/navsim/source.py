@@ -36,7 +36,8 @@ from .logs import (
 )
 from .scene import agent_tracks, ego_context, map_context
 
-READER_VERSION = 1  # bump when a feature, target or scene array read from NAVSIM changes
+READER_VERSION = 2  # bump when a feature, target or scene array read from NAVSIM changes
+# 2: targets.future_frame_bev_semantic
 
 
 @dataclass(frozen=True)
@@ -248,11 +249,18 @@ class NavsimDataset(Dataset):
         origin = global_pose(frames[h])
         bev_map = F.bev_map_layers(nuplan_map, origin, profile)
         trajectory = F.trajectory(frames, h)
+        future = [h + int(round(t / 0.5)) for t in src.future_bev_horizons]
+        if future[-1] >= len(frames):
+            raise ContractError(f"targets.future_frame_bev_semantic: log {ref.log.name} ends at frame {len(frames) - 1}, "
+                                f"before the frame {future[-1]} ({max(src.future_bev_horizons):g} s after token "
+                                f"{ref.token}) the future BEV targets are drawn from")
         targets = {"trajectory": trajectory, **F.agent_targets(frames[h]),
                    "bev_semantic": F.bev_semantic(bev_map, frames[h], profile),
                    "future_bev_semantic": np.stack([
-                       F.bev_semantic(bev_map, frames[h + int(round(t / 0.5))], profile, origin_frame=frames[h])
-                       for t in src.future_bev_horizons])}
+                       F.bev_semantic(bev_map, frames[k], profile, origin_frame=frames[h]) for k in future]),
+                   "future_frame_bev_semantic": np.stack([
+                       F.bev_semantic(F.bev_map_layers(nuplan_map, global_pose(frames[k]), profile), frames[k], profile)
+                       for k in future])}
         sample["targets"] = targets
         if "scene" in self.groups:
             scene = {**map_context(nuplan_map, frames, h, src.drivable_layers),

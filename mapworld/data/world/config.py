@@ -11,7 +11,8 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass, field, fields
 
-WORLD_VERSION = "2"  # 2: drivable shoulders, junction corners and stop lines, NAVSIM-calibrated scenarios
+WORLD_VERSION = "3"  # 2: drivable shoulders, junction corners and stop lines, NAVSIM-calibrated scenarios
+# 3: targets.future_frame_bev_semantic (the future frame's BEV map in the expert's future pose)
 
 SPLITS = ("train", "val", "test", "ood")
 SCENARIO_TYPES = (

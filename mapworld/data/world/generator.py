@@ -164,8 +164,9 @@ class EmbeddedWorld:
             **self.agent_targets(agents, K_NOW, origin),
             "bev_semantic": self.bev_semantic(bev_map, agents, K_NOW, origin),
             "future_bev_semantic": np.stack([
-                self.bev_semantic(bev_map, agents, K_NOW + int(round(h / DT)), origin)
-                for h in self.config.future_bev_horizons]),
+                self.bev_semantic(bev_map, agents, k, origin) for k in self.future_bev_steps]),
+            "future_frame_bev_semantic": np.stack([
+                self.bev_semantic(self.bev_map_layers(plan, ego[k]), agents, k, ego[k]) for k in self.future_bev_steps]),
         }
         scene = self.scene_context(plan, sim, roll, agents, ego, origin)
         if evaluation:
@@ -197,6 +198,11 @@ class EmbeddedWorld:
         yaw_rate = np.gradient(np.unwrap(ego[:, 2]), DT)[k]
         v, a = roll.v[0], roll.a[0]
         return np.concatenate([cmd, [v[k], 0.0, a[k], v[k] * yaw_rate]]).astype(np.float32)
+
+    @property
+    def future_bev_steps(self) -> list[int]:
+        """The 10 Hz steps of ``future_bev_horizons``."""
+        return [K_NOW + int(round(h / DT)) for h in self.config.future_bev_horizons]
 
     def token(self, split: str, index: int) -> str:
         return sample_token(self.config.seed, split, index)
