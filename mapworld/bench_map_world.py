@@ -141,19 +141,26 @@ class LabelProbe:
 @torch.no_grad()
 def confidence_quality(model, batches) -> dict[str, float]:
     """On the scenes of ``batches`` (eval mode): NLL of the mode nearest the logged expert under
-    ``mode_probs``, argmax accuracy (the most probable mode is that mode) with its 95 % interval, K."""
+    ``mode_probs``, argmax accuracy (the most probable mode is that mode) with its 95 % interval, K,
+    and the modes' spread over the world's true futures (diversity, collapse, coverage, min ADE)."""
+    from .metrics.multimodal import scene_metrics, true_futures
+
     model.eval()
-    nll, hit = [], []
+    nll, hit, spread = [], [], []
     for batch in batches:
         out = model.plan(batch)
-        nearest = closest_mode(out["modes"], batch["targets"]["trajectory"].float())
+        t = batch["targets"]
+        nearest = closest_mode(out["modes"], t["trajectory"].float())
         p = out["mode_probs"].double()
         nll.append(-p.gather(1, nearest[:, None]).squeeze(1).clamp(min=1e-6).log())
         hit.append((p.argmax(-1) == nearest).double())
+        spread.append(scene_metrics(out["modes"].double(), true_futures(t["trajectory"], t["alt_trajectories"]).double(), p))
     k = p.shape[1]
     acc = mean_interval(torch.cat(hit).numpy())
+    modes = {key: float(torch.cat([m[key] for m in spread]).mean())
+             for key in ("mm_diversity", "mm_collapse", "mm_coverage", "mm_min_ade_true")}
     return {"modes": k, "ln_k": math.log(k), "nll": float(torch.cat(nll).mean()), "argmax_accuracy": acc[0],
-            "argmax_accuracy_95": [acc[1], acc[2]], "chance": 1.0 / k, "scenes": len(torch.cat(hit))}
+            "argmax_accuracy_95": [acc[1], acc[2]], "chance": 1.0 / k, "scenes": len(torch.cat(hit)), **modes}
 
 
 def bench_confidence(configs: list[str], overrides: list[str] = (), steps: int = 300, val_scenes: int = 256,

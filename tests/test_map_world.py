@@ -137,14 +137,16 @@ def test_noise_makes_the_modes_cover_the_true_futures_better_than_noise_zero(mul
     alternatives), then the metric suite's multi-modal metrics: with noise 1 the modes are metres
     apart and cover the futures (coverage, min ADE over them) better than noise 0, whose K modes
     are copies of one trajectory (eq. 6: q^(k) = q~ + psi(0) for every k). The noise is the
-    planner's, so the world model is left out (it would only slow the run)."""
+    planner's, so the world model is left out (it would only slow the run). The draws are the fixed
+    ones (``resample_noise: false``): with fresh draws every step the modes stay within centimetres
+    of each other (docs/models.md, "Mode noise": measured with ``mapworld bench confidence``)."""
     batch0 = multimodal_batch
     futures = true_futures(batch0["targets"]["trajectory"], batch0["targets"]["alt_trajectories"])
     scores = {}
     for noise in (1.0, 0.0):
         torch.manual_seed(0)
         model = create_model("map_world", **SMALL, noise_scale=noise, num_modes=6, trajectory_decoder_layers=2,
-                             world_model=False)
+                             world_model=False, resample_noise=False)
         opt = torch.optim.AdamW(model.parameters(), lr=5e-4)
         g = torch.Generator().manual_seed(0)
         for _ in range(160):
@@ -301,3 +303,23 @@ def test_a_training_set_without_the_world_model_target_stops_before_the_first_st
     with pytest.raises(ValueError, match=r"targets\.trajectory: missing .*mapworld data cache"):
         trainer.fit(model, datamodule=DrivingDataModule(cached, batch_size=2))
     assert not steps
+
+
+def test_candidate_sensitivity_moves_the_expert_sideways_and_scores_both_paths(train_batch):
+    """The far candidate of the world-model benchmark ends 5 m beside the expert's last pose,
+    perpendicular to its heading, and starts at the ego; each path gets its own CE."""
+    from mapworld.bench_map_world import candidate_sensitivity, side_candidate
+
+    expert = train_batch["targets"]["trajectory"].float()
+    sign = torch.tensor([1.0, -1.0, 1.0, -1.0])
+    far = side_candidate(expert, 5.0, sign)
+    gap = torch.linalg.vector_norm(far[:, -1, :2] - expert[:, -1, :2], dim=-1)
+    assert torch.allclose(gap, torch.full((4,), 5.0), atol=1e-4)
+    lateral = far[:, -1, :2] - expert[:, -1, :2]
+    heading = expert[:, -1, 2]
+    left = -heading.sin() * lateral[:, 0] + heading.cos() * lateral[:, 1]
+    assert torch.allclose(left, 5.0 * sign, atol=1e-4)
+    assert torch.linalg.vector_norm(far[:, 0, :2] - expert[:, 0, :2], dim=-1).max() <= 5.0 / 8 + 1e-4
+    torch.manual_seed(0)
+    ce = candidate_sensitivity(create_model("map_world", **SMALL), train_batch)
+    assert ce["ce_near"].shape == ce["ce_far"].shape == (4,) and not torch.equal(ce["ce_near"], ce["ce_far"])

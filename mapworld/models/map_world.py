@@ -25,31 +25,34 @@ Where the paper is silent, this implementation chooses (options named in bracket
    focal loss (``focal``) or the softmax cross-entropy over the K modes (``softmax``); the path
    weights p_k of eq. 13 and ``mode_probs`` are their softmax over the K modes either way, so the
    world-model term is an expectation (sigmoid weights could all be driven to 0 to cancel it).
-3. *psi and the noise* [``noise_dim``, ``noise_scale``, ``resample_noise``]: psi = Linear-ReLU-Linear
-   from a ``noise_dim``-d z^(k) ~ N(0, I) scaled by the noise factor (appendix table 9). By
-   default the K draws are made once (a buffer seeded by ``noise_seed``) and used in training and
-   inference alike, so mode k keeps its z^(k) and a score is reproducible; ``resample_noise``
-   draws fresh z every training step instead (inference keeps the fixed draws): in a short
-   tiny-profile run on targets drawn from the scenes' true futures, fresh draws left the modes
-   collapsed (end points within centimetres), fixed draws spread them by metres.
+3. *psi and the noise* [``noise_dim``, ``noise_scale``, ``resample_noise``, ``noise_seed``]: psi =
+   Linear-ReLU-Linear from a ``noise_dim``-d z^(k) ~ N(0, I) scaled by the noise factor (appendix
+   table 9). Training draws z afresh for every sample and mode (eq. 6); evaluation uses K draws
+   fixed by ``noise_seed`` (a buffer), so a plan and a score are reproducible from the checkpoint.
+   ``resample_noise: false`` keeps the fixed draws in training too (the modes become learned
+   embeddings).
 4. *Mask tokens in the planner.* A fusion MLP alone would see the mask tokens as a constant, so,
    as in MAE's decoder, [H, Mask] (with temporal positions) first passes one Transformer layer.
-5. *P and the residual* [``residual_scale``]: T_res is added to the future part of P, i.e.
-   T_intent, in every decoder layer; the refinement MLP gives it in units of ``residual_scale``
-   metres (8), so that the mode queries' differences reach the waypoints at metre scale from the
-   start (at 1 m the same run kept them within centimetres). Layer 1 reads the BEV at T_intent's
-   waypoints and layer l + 1 at layer l's (detached), as DiffusionDrive's cascade does; mode
-   features carry over between layers.
+5. *P and the residual* [``residual_scale``]: P = [history waypoints, T_intent] enters every
+   decoder layer as tokens the modes cross-attend to (:meth:`MaskedActionPlanner.path_context`);
+   T_res is added to P's future part, T_intent, in every decoder layer; the refinement MLP gives it
+   in units of ``residual_scale`` metres (8), so that the mode queries' differences reach the
+   waypoints at metre scale from the start. Layer 1 reads the BEV at T_intent's waypoints and
+   layer l + 1 at layer l's (detached), as DiffusionDrive's cascade does; mode features carry over
+   between layers.
 6. *Heading.* The paper predicts (x, y); heading is regressed beside it (tanh * pi, as
    DiffusionDrive) and takes part in the L1 loss, so the plan is the contract's (8, 3).
-7. *World model* [``world_model_mask_tokens``, ``path_integral``, ``world_model_horizons``]:
-   the current BEV scales are F_state's BEV tokens (1/32 of the LiDAR grid) and the top-down map
-   pooled to twice that grid; the trajectory is a token per waypoint. With mask tokens the
-   decoder's self-attention runs over [current tokens, one mask token per future cell and
-   horizon] and the mask outputs are the future latents; without, the current tokens themselves
-   are decoded into them. Both cross-attend to the fine scale and the trajectory. Latents are
-   decoded by the BEV semantic head shared with the current map. Without the path integral the
-   world model sees only the most confident mode, with weight 1 (``tab:masktoken``, rows 1-2).
+7. *World model* [``world_model_mask_tokens``, ``path_integral``, ``world_model_horizons``,
+   ``world_model_target``]: the current BEV scales are F_state's BEV tokens (1/32 of the LiDAR grid)
+   and the top-down map pooled to twice that grid; the trajectory is a token per waypoint. With
+   mask tokens the decoder's self-attention runs over [current tokens, one mask token per token
+   cell and horizon] and the mask outputs are the future latents; without, the current tokens
+   themselves are decoded into them. Both cross-attend to the fine scale and the trajectory. The
+   latents are decoded at the top-down map's resolution (:class:`FutureMapDecoder`) and by the BEV
+   semantic head shared with the current map. The target B_semantic^(T_f) is the future frame's
+   BEV map in the expert's pose at T_f (``targets.future_frame_bev_semantic``; ``current_frame``:
+   the current frame with the future agents). Without the path integral the world model sees only
+   the most confident mode, with weight 1 (``tab:masktoken``, rows 1-2).
 8. *Loss weights* [``trajectory_weight`` ...]: DiffusionDrive's (12 x per-layer (10 focal + 8 L1),
    10 agent class, 1 agent box, 14 BEV), as the paper's ablation uses them; lambda_wm
    (``world_model_weight``) is 1, the future map's CE weighted like a second BEV term of the
