@@ -25,6 +25,9 @@ Where the paper is silent, this implementation chooses (options named in bracket
    focal loss (``focal``) or the softmax cross-entropy over the K modes (``softmax``); the path
    weights p_k of eq. 13 and ``mode_probs`` are their softmax over the K modes either way, so the
    world-model term is an expectation (sigmoid weights could all be driven to 0 to cancel it).
+   ``detach_confidence`` lets the confidence read the mode features without reshaping them (the
+   regression alone spreads the modes). The focal loss gives the negatives almost no gradient at
+   its 0.01 prior (docs/models.md, measured), which is why the options exist.
 3. *psi and the noise* [``noise_dim``, ``noise_scale``, ``resample_noise``, ``noise_seed``]: psi =
    Linear-ReLU-Linear from a ``noise_dim``-d z^(k) ~ N(0, I) scaled by the noise factor (appendix
    table 9). Training draws z afresh for every sample and mode (eq. 6); evaluation uses K draws
@@ -90,6 +93,12 @@ def _mlp(d_in: int, d_model: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(d_in, d_model), nn.ReLU(inplace=True), nn.Linear(d_model, d_model))
 
 
+def pose_features(poses: torch.Tensor) -> torch.Tensor:
+    """Poses (..., 3) in the ego frame -> (x / BEV_RANGE, y / BEV_RANGE, cos h, sin h) (..., 4), what the
+    planner's P tokens and the world model's trajectory tokens embed."""
+    return torch.cat([poses[..., :2] / BEV_RANGE, poses[..., 2:3].cos(), poses[..., 2:3].sin()], -1)
+
+
 def _encoder(d_model: int, heads: int, d_ffn: int, layers: int, dropout: float) -> nn.TransformerEncoder:
     layer = nn.TransformerEncoderLayer(d_model, heads, d_ffn, dropout, batch_first=True)
     return nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
@@ -147,9 +156,7 @@ class MaskedActionPlanner(nn.Module):
         """P = [history waypoints, T_intent] (the paragraph before eq. 7) as (B, T_h + T_f, d) tokens
         the decoder cross-attends to: each pose (x, y) / ``BEV_RANGE``, cos h, sin h, embedded, plus its
         time position."""
-        poses = torch.cat([history, intent], dim=1)
-        xy, heading = poses[..., :2] / BEV_RANGE, poses[..., 2:3]
-        return self.path_embedding(torch.cat([xy, heading.cos(), heading.sin()], -1)) + self.time_embedding
+        return self.path_embedding(pose_features(torch.cat([history, intent], dim=1))) + self.time_embedding
 
     def forward(self, history: torch.Tensor, intent: torch.Tensor, bev: torch.Tensor,
                 agents: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
@@ -195,9 +202,7 @@ class PathIntegralWorldModel(nn.Module):
         m, nh = trajectories.shape[1], self.horizon_embedding.shape[0]
         fine = F.adaptive_avg_pool2d(bev_map, self.fine_grid).flatten(2).transpose(1, 2)
         fine = self.fine_projection(fine) + self.fine_positions
-        poses = trajectories.reshape(b * m, -1, 3)
-        xy, heading = poses[..., :2] / BEV_RANGE, poses[..., 2:]
-        path = self.trajectory_embedding(torch.cat([xy, heading.cos(), heading.sin()], -1)) + self.trajectory_positions
+        path = self.trajectory_embedding(pose_features(trajectories.reshape(b * m, -1, 3))) + self.trajectory_positions
         memory = torch.cat([fine.repeat_interleave(m, 0), path], dim=1)
         current = tokens.repeat_interleave(m, 0)
         if self.mask_tokens:
