@@ -54,8 +54,8 @@ def candidate_sensitivity(model, batch: dict, shift: float = SIDE_SHIFT) -> dict
     expert = batch["targets"]["trajectory"].float()
     sign = 1.0 - 2.0 * (torch.arange(len(expert)) % 2)
     paths = torch.stack([expert, side_candidate(expert, shift, sign)], 1)  # (B, 2, T, 3)
-    weights = torch.full(paths.shape[:2], 0.5)
-    future = model.imagine(tokens, perception.bev_map, weights.log(), paths, all_modes=True)["future_bev_semantic"]
+    equal = torch.zeros(paths.shape[:2])  # logits of the path weights, which the CE does not use
+    future = model.imagine(tokens, perception.bev_map, equal, paths, all_modes=True)["future_bev_semantic"]
     ce = path_cross_entropy(future, batch["targets"][model.world_model_key][:, model.horizon_index])
     return {"ce_near": ce[:, 0], "ce_far": ce[:, 1]}
 
@@ -89,8 +89,7 @@ def _val_batches(data, n: int):
 
 def confidence_at_init(model, batch: dict) -> dict[str, float]:
     """Mean |d L_cls / d logit| over positives and over negatives (the last decoder layer, weighted as
-    the loss weighs it) and the share of the total loss's gradient norm on the last refinement's
-    classification layer, at the model's current weights (train mode)."""
+    the loss weighs it), at the model's current weights (train mode)."""
     from .models.losses import multimodal_trajectory_loss
 
     model.train()

@@ -32,7 +32,7 @@ def _bench(args: argparse.Namespace) -> None:
         print_result,
     )
 
-    if args.what not in ("sensors", "diffusion-noise") and args.n is None:
+    if args.what not in ("sensors", "diffusion-noise", "confidence", "world-model-target") and args.n is None:
         args.n = 200
     if args.what != "latency" and args.runs is None:
         args.runs = 3
@@ -66,11 +66,12 @@ def _bench(args: argparse.Namespace) -> None:
         if not args.config:
             raise ValueError(f"bench {args.what}: --config zoo/<model>.yaml is required")
         run = bench_confidence if args.what == "confidence" else bench_world_model_target
-        print_result(run(args.config, args.set or [], steps=args.steps, val_scenes=args.n or 64))
+        sizes = {k: v for k, v in (("steps", args.steps), ("val_scenes", args.n)) if v is not None}
+        print_result(run(args.config, args.set or [], **sizes))
     elif args.what == "train":
         if not args.config:
             raise ValueError("bench train: --config zoo/<model>.yaml is required")
-        print_result(bench_train(args.config, steps=args.steps))
+        print_result(bench_train(args.config, steps=args.steps or 30))
     elif args.breakdown:
         print_result(bench_breakdown(profile=args.profile, n=args.n, seed=args.seed))
     elif args.from_cache:
@@ -355,8 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--threads", type=int, default=2, help="latency: intra-op threads for every model")
     b.add_argument("--backbone", help="latency: timm encoder for both branches (default: each model's own)")
     b.add_argument("--config", action="append", help="train: zoo / overlay configs, in layering order")
-    b.add_argument("--steps", type=int, default=30, help="train: timed optimisation steps; confidence, "
-                   "world-model-target: training steps")
+    b.add_argument("--steps", type=int, default=None, help="train: timed optimisation steps (default 30); "
+                   "confidence, world-model-target: training steps (default 300)")
     b.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="confidence, world-model-target: a LightningCLI override, e.g. model.init_args.num_modes=4")
     b.add_argument("--out", default="outputs/schedule", help="schedule: where the runs are written")
@@ -366,7 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--split", default="test", choices=["val", "test"], help="sensors: the split to evaluate")
     b.add_argument("--profile", default="default")
     b.add_argument("--n", type=int, default=None,
-                   help="training samples (data) or val scenes (score) per run (default 200); sensors: scenes (default all)")
+                   help="training samples (data) or val scenes (score) per run (default 200); sensors: scenes (default all); "
+                        "confidence / world-model-target: val scenes (default 256 / 64)")
     b.add_argument("--runs", type=int, default=None, help="repetitions (default 3; latency: 30 timed rounds)")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--no-sensors", action="store_true", help="world, targets and scene context only")
