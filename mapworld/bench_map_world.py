@@ -68,6 +68,11 @@ def _built(configs: list[str], overrides: list[str]):
     return cli.model, cli.datamodule
 
 
+def _load(model, ckpt: str) -> None:
+    """The weights of a Lightning checkpoint of the same config (a fit's ``last.ckpt``)."""
+    model.load_state_dict(torch.load(ckpt, map_location="cpu", weights_only=False)["state_dict"])
+
+
 def _train(model, data, steps: int, callbacks=()) -> None:
     import lightning as L
 
@@ -163,18 +168,25 @@ def confidence_quality(model, batches) -> dict[str, float]:
 
 
 def bench_confidence(configs: list[str], overrides: list[str] = (), steps: int = 300, val_scenes: int = 256,
-                     probe_every: int = 25) -> dict:
+                     probe_every: int = 25, ckpt: str | None = None) -> dict:
     """A ``steps``-step run of the config, probed as :class:`LabelProbe`, then
-    :func:`confidence_quality` on ``val_scenes`` validation scenes."""
+    :func:`confidence_quality` on ``val_scenes`` validation scenes. With ``ckpt``, the trained
+    checkpoint of that config is evaluated instead (no training, no probe)."""
     model, data = _built(configs, list(overrides))
     data.setup("fit")
-    probe_batch = next(iter(data.train_dataloader()))
-    init = confidence_at_init(model, probe_batch)
-    probe = LabelProbe(probe_batch, probe_every)
-    _train(model, data, steps, [probe.callback])
+    init, probe = None, None
+    if ckpt:
+        _load(model, ckpt)
+        steps = 0
+    else:
+        probe_batch = next(iter(data.train_dataloader()))
+        init = confidence_at_init(model, probe_batch)
+        probe = LabelProbe(probe_batch, probe_every)
+        _train(model, data, steps, [probe.callback])
     quality = confidence_quality(model, _val_batches(data, val_scenes))
-    changed = [c for _, c in probe.changed]
-    return {"benchmark": "confidence", "configs": list(configs), "overrides": list(overrides), "steps": steps,
+    changed = [c for _, c in probe.changed] if probe else []
+    return {"benchmark": "confidence", "configs": list(configs), "overrides": list(overrides), "ckpt": ckpt,
+            "steps": steps,
             "batch_size": data.batch_size, "confidence_loss": model.hparams.confidence_loss,
             "resample_noise": model.hparams.resample_noise, "at_init": init,
             "positive_changed_per_probe": [round(c, 3) for c in changed],
@@ -183,15 +195,19 @@ def bench_confidence(configs: list[str], overrides: list[str] = (), steps: int =
 
 
 def bench_world_model_target(configs: list[str], overrides: list[str] = (), steps: int = 300,
-                             val_scenes: int = 64, shift: float = SIDE_SHIFT) -> dict:
-    """A ``steps``-step run of a MAP-World config with its real loss, then
-    :func:`candidate_sensitivity` on the first ``val_scenes`` validation scenes: the share with
-    CE near < CE far and the mean gap (far - near) with its 95 % bootstrap interval."""
+                             val_scenes: int = 64, shift: float = SIDE_SHIFT, ckpt: str | None = None) -> dict:
+    """A ``steps``-step run of a MAP-World config with its real loss (or the trained ``ckpt`` of
+    that config), then :func:`candidate_sensitivity` on the first ``val_scenes`` validation scenes:
+    the share with CE near < CE far and the mean gap (far - near) with its 95 % bootstrap interval."""
     model, data = _built(configs, list(overrides))
     if model.world_model is None:
         raise ValueError("bench world-model-target: the config builds no world model (world_model: false)")
     data.setup("fit")
-    _train(model, data, steps)
+    if ckpt:
+        _load(model, ckpt)
+        steps = 0
+    else:
+        _train(model, data, steps)
     near, far = [], []
     for batch in _val_batches(data, val_scenes):
         ce = candidate_sensitivity(model, batch, shift)
@@ -200,6 +216,6 @@ def bench_world_model_target(configs: list[str], overrides: list[str] = (), step
     near, far = torch.cat(near).numpy(), torch.cat(far).numpy()
     gap = mean_interval(far - near)
     return {"benchmark": "world-model-target", "configs": list(configs), "overrides": list(overrides),
-            "world_model_target": model.hparams.world_model_target, "steps": steps, "scenes": len(near),
+            "world_model_target": model.hparams.world_model_target, "ckpt": ckpt, "steps": steps, "scenes": len(near),
             "shift_m": shift, "near_better_share": float((near < far).mean()), "mean_gap": gap[0],
             "mean_gap_95": [gap[1], gap[2]], "ce_near": float(near.mean()), "ce_far": float(far.mean())}

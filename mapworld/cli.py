@@ -67,7 +67,7 @@ def _bench(args: argparse.Namespace) -> None:
             raise ValueError(f"bench {args.what}: --config zoo/<model>.yaml is required")
         run = bench_confidence if args.what == "confidence" else bench_world_model_target
         sizes = {k: v for k, v in (("steps", args.steps), ("val_scenes", args.n)) if v is not None}
-        print_result(run(args.config, args.set or [], **sizes))
+        print_result(run(args.config, args.set or [], ckpt=args.ckpt, **sizes))
     elif args.what == "train":
         if not args.config:
             raise ValueError("bench train: --config zoo/<model>.yaml is required")
@@ -363,7 +363,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", default="outputs/schedule", help="schedule: where the runs are written")
     b.add_argument("--no-test", action="store_true", help="schedule: stop after fit (val metrics only)")
     b.add_argument("--train-seed", type=int, default=None, help="schedule: seed_everything for the run (default: the config's)")
-    b.add_argument("--ckpt", help="sensors, diffusion-noise: the checkpoint to evaluate")
+    b.add_argument("--ckpt", help="sensors, diffusion-noise, confidence, world-model-target: the checkpoint to evaluate "
+                   "(confidence, world-model-target: instead of training one)")
     b.add_argument("--split", default="test", choices=["val", "test"], help="sensors: the split to evaluate")
     b.add_argument("--profile", default="default")
     b.add_argument("--n", type=int, default=None,

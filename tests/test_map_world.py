@@ -228,10 +228,14 @@ def _psi_inputs(model, batch, runs: int = 2) -> list[torch.Tensor]:
 
 
 def test_training_draws_fresh_noise_and_evaluation_uses_the_seeded_draws(train_batch):
-    """Eq. 6: z^(k) ~ N(0, I) in training, drawn per sample and mode; evaluation uses the fixed draws
-    of ``noise_seed``, so plans are reproducible (asserted on psi's input, which dropout cannot change)."""
+    """Eq. 6 read literally (``resample_noise``): z^(k) ~ N(0, I) in training, drawn per sample and mode;
+    evaluation uses the fixed draws of ``noise_seed``, so plans are reproducible (asserted on psi's
+    input, which dropout cannot change). By default training uses the fixed draws too."""
     torch.manual_seed(0)
-    model = create_model("map_only", **SMALL, noise_scale=3.0, noise_seed=5)
+    default = create_model("map_only", **SMALL, noise_scale=3.0, noise_seed=5)
+    trained, evaluated = _psi_inputs(default.train(), train_batch)[0], _psi_inputs(default.eval(), train_batch)[0]
+    assert torch.equal(trained, evaluated) and torch.equal(trained[0], 3.0 * default.planner.eval_noise)
+    model = create_model("map_only", **SMALL, noise_scale=3.0, noise_seed=5, resample_noise=True)
     first, second = _psi_inputs(model.train(), train_batch)
     b, k = len(train_batch["meta"]["token"]), model.hparams.num_modes
     assert first.shape == (b, k, model.hparams.noise_dim) and not torch.equal(first, second)

@@ -21,19 +21,26 @@ Where the paper is silent, this implementation chooses (options named in bracket
 
 1. *Winner mode.* Per decoder layer the mode nearest the expert (mean xy distance) takes the
    L1 loss and is the focal-loss positive (no anchors exist to pick it by, as DiffusionDrive does).
-2. *Confidences* [``confidence_loss``]: T_cls are logits trained with DiffusionDrive's sigmoid
-   focal loss (``focal``) or the softmax cross-entropy over the K modes (``softmax``); the path
-   weights p_k of eq. 13 and ``mode_probs`` are their softmax over the K modes either way, so the
-   world-model term is an expectation (sigmoid weights could all be driven to 0 to cancel it).
-   ``detach_confidence`` lets the confidence read the mode features without reshaping them (the
-   regression alone spreads the modes). The focal loss gives the negatives almost no gradient at
-   its 0.01 prior (docs/models.md, measured), which is why the options exist.
+2. *Confidences* [``confidence_loss``, ``detach_confidence``]: T_cls are logits trained with the
+   softmax cross-entropy over the K modes (``softmax``, the default) or the paper's sigmoid focal
+   loss (``focal``, DiffusionDrive's); the path weights p_k of eq. 13 and ``mode_probs`` are their
+   softmax over the K modes either way, so the world-model term is an expectation (sigmoid weights
+   could all be driven to 0 to cancel it). Departure, measured (docs/models.md): at the focal loss's
+   0.01 prior the negatives get almost no gradient (4e-6 against 0.98 for the positive), so the
+   confidences stayed at ln K (NLL 2.23 / 2.24 for K = 10 on the CPU schedule) where the softmax
+   learned (0.93). ``detach_confidence`` (default true) lets the confidence read the mode features
+   without reshaping them, so the regression alone spreads the modes (without it the softmax run
+   lost half its diversity: 2.88 m against 6.41 m). ``focal`` with ``detach_confidence: false`` is
+   the paper's (``configs/ablations/confidence_focal.yaml``).
 3. *psi and the noise* [``noise_dim``, ``noise_scale``, ``resample_noise``, ``noise_seed``]: psi =
    Linear-ReLU-Linear from a ``noise_dim``-d z^(k) ~ N(0, I) scaled by the noise factor (appendix
-   table 9). Training draws z afresh for every sample and mode (eq. 6); evaluation uses K draws
-   fixed by ``noise_seed`` (a buffer), so a plan and a score are reproducible from the checkpoint.
-   ``resample_noise: false`` keeps the fixed draws in training too (the modes become learned
-   embeddings).
+   table 9). Departure, measured: the K draws are fixed by ``noise_seed`` (a buffer) in training as
+   in evaluation, so each mode keeps its identity and the winner-takes-all L1 can move it to the
+   scenes it wins. With draws made afresh every step (``resample_noise: true``, eq. 6 read
+   literally; ``configs/ablations/noise_fresh.yaml``) every draw wins at random, the expected
+   gradient along the modes' differences is proportional to the differences themselves, and the
+   modes stay collapsed (end points 1.4 cm apart after 300 steps against 4.3 m with fixed draws).
+   Evaluation always uses the fixed draws, so a plan and a score are reproducible from the checkpoint.
 4. *Mask tokens in the planner.* A fusion MLP alone would see the mask tokens as a constant, so,
    as in MAE's decoder, [H, Mask] (with temporal positions) first passes one Transformer layer.
 5. *P and the residual* [``residual_scale``]: P = [history waypoints, T_intent] enters every
@@ -110,8 +117,8 @@ class MaskedActionPlanner(nn.Module):
 
     def __init__(self, num_modes: int, layers: int, d_model: int = 256, heads: int = 8, d_ffn: int = 1024,
                  history_steps: int = HISTORY_POSES, future_steps: int = NUM_POSES, history_layers: int = 1,
-                 noise_scale: float = 1.0, noise_dim: int = 64, noise_seed: int = 0, resample_noise: bool = True,
-                 residual_scale: float = 8.0, dropout: float = 0.1, detach_confidence: bool = False):
+                 noise_scale: float = 1.0, noise_dim: int = 64, noise_seed: int = 0, resample_noise: bool = False,
+                 residual_scale: float = 8.0, dropout: float = 0.1, detach_confidence: bool = True):
         super().__init__()
         self.num_modes, self.noise_scale, self.future_steps = num_modes, noise_scale, future_steps
         self.detach_confidence = detach_confidence
@@ -143,9 +150,10 @@ class MaskedActionPlanner(nn.Module):
         return q[:, None] + self.psi(self.noise(b, q.device, q.dtype))
 
     def noise(self, batch: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
-        """The noise factor times z^(k) (B, K, noise_dim), the input of psi (eq. 6): in training drawn
-        afresh from N(0, I) for every sample and mode (``resample_noise``); in evaluation the fixed
-        draws of ``noise_seed`` (the buffer ``eval_noise``), so a plan is reproducible."""
+        """The noise factor times z^(k) (B, K, noise_dim), the input of psi (eq. 6): the K draws of
+        ``noise_seed`` (the buffer ``eval_noise``), the same for every sample, so a plan is
+        reproducible; with ``resample_noise`` training draws afresh from N(0, I) for every sample and
+        mode (module docstring, choice 3: measured to leave the modes collapsed)."""
         if self.training and self.resample_noise:
             z = torch.randn(batch, self.num_modes, self.eval_noise.shape[1], device=device, dtype=dtype)
         else:
@@ -245,14 +253,14 @@ class MAPWorld(TransFuser):
                               weight_decay=1e-4, lr_schedule="cosine", epochs=100, global_batch=256, warmup_epochs=3)
 
     def __init__(self, num_modes: int = 10, trajectory_decoder_layers: int = 3, noise_scale: float = 1.0,
-                 noise_dim: int = 64, noise_seed: int = 0, resample_noise: bool = True,
+                 noise_dim: int = 64, noise_seed: int = 0, resample_noise: bool = False,
                  residual_scale: float = 8.0, history_steps: int = HISTORY_POSES,
                  history_layers: int = 1, world_model: bool = True, path_integral: bool = True,
                  world_model_mask_tokens: bool = True, world_model_layers: int = 2,
                  world_model_horizons: tuple[float, ...] = (4.0,), world_model_target: str = "future_frame",
                  future_bev_horizons: tuple[float, ...] | None = None, world_model_weight: float = 1.0,
                  trajectory_weight: float = 12.0, trajectory_cls_weight: float = 10.0,
-                 trajectory_reg_weight: float = 8.0, confidence_loss: str = "focal", detach_confidence: bool = False,
+                 trajectory_reg_weight: float = 8.0, confidence_loss: str = "softmax", detach_confidence: bool = True,
                  agent_class_weight: float = 10.0,
                  agent_box_weight: float = 1.0, bev_semantic_weight: float = 14.0, lr: float = 6e-4,
                  weight_decay: float = 1e-4, lr_schedule: str = "cosine", **kwargs):
