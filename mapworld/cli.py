@@ -95,6 +95,14 @@ def _data(args: argparse.Namespace) -> None:
 
     from .data.cache import verify_cache, write_cache
 
+    if args.action == "verify-navsim":
+        from .data.navsim.verify import verify_root
+
+        result = verify_root(args.dir, tokens=args.tokens)
+        print(json.dumps(result, indent=1))
+        if not result["ok"]:
+            raise SystemExit(1)
+        return
     if args.action == "export-navsim":
         from .data.navsim.export import export_world
         from .data.world import EmbeddedWorld, WorldConfig
@@ -403,7 +411,11 @@ def build_parser() -> argparse.ArgumentParser:
     x.set_defaults(func=_data)
     v = dsub.add_parser("verify", help="check every shard of a cache against its checksums")
     v.add_argument("dir")
-    for q in (c, v):
+    vn = dsub.add_parser("verify-navsim", help="what in a NAVSIM data root the official devkit would reject: numpy-2 "
+                         "pickles, invalid map geometry, a scene filter without the frames v2's EC needs (exit 1)")
+    vn.add_argument("dir")
+    vn.add_argument("--tokens", default=None, help="the scene filter (default: DIR/tokens.yaml)")
+    for q in (c, v, vn):
         q.set_defaults(func=_data)
     n = sub.add_parser("navsim", help="NAVSIM data: leaderboard submissions (docs/navsim.md)")
     nsub = n.add_subparsers(dest="action", required=True)

@@ -3,15 +3,18 @@
 Each world sample becomes one log of 17 frames at 2 Hz (t = -3.0 ... 5.0 s, the current frame at
 index 6), so navtest-style windows (4 + 10 frames, ``frame_interval`` 1) hold it and the frame
 0.5 s before it. The current frame's token is the world sample's token; ``tokens.yaml`` (a navsim
-scene-filter file) lists them. Under the root:
+scene filter, :func:`scene_filter`) lists them and then each log's frame 0.5 s earlier, which
+navsim v2's extended comfort pairs with it. Under the root:
 
-- ``navsim_logs/<split>/<log>.pkl``: OpenScene frame dicts (logs.py ``FRAME_KEYS``, ``anns``);
+- ``navsim_logs/<split>/<log>.pkl``: OpenScene frame dicts (logs.py ``FRAME_KEYS``, ``anns``), pickled
+  so that numpy 1 loads them (``logs.write_log``);
 - ``sensor_blobs/<split>/<log>/CAM_{L0,F0,R0}/<token>.jpg`` (1920 x 1080) and
   ``MergedPointCloud/<token>.pcd`` for the frames the planners read (t = -0.5, 0, +0.5 s);
   other frames name files that are not written;
 - ``maps/nuplan-maps-v1.0.json`` and ``maps/<location>/<version>/map.gpkg`` in the nuPlan schema.
   The samples' maps share nuPlan's four locations: sample i goes to location ``i % 4``, 1.5 km
-  apart along the northing, stored in WGS84 with each city's UTM zone as ``projectedCoordSystem``.
+  apart along the northing, stored in WGS84 with each city's UTM zone as ``projectedCoordSystem``,
+  every geometry valid in both (``maps.stored_geometry``).
 
 How the world's objects map onto nuPlan layers:
 
@@ -33,7 +36,6 @@ the render up to resampling and JPEG loss.
 from __future__ import annotations
 
 import math
-import pickle
 from pathlib import Path
 
 import cv2
@@ -47,6 +49,7 @@ from ..world.generator import AGENT_CLASSES, EmbeddedWorld, SensorRig
 from ..world.geometry import to_local
 from ..world.traffic import K_NOW
 from . import maps
+from .logs import write_log
 from .pcd import write_pcd
 
 FRAME_STEPS = 5  # 10 Hz steps per 2 Hz frame
@@ -200,8 +203,9 @@ def _calibration(profile) -> dict[str, dict]:
 
 
 def export_sample(world: EmbeddedWorld, split: str, index: int, root: Path, log_split: str, location: str,
-                  slot: int, sensors: bool) -> tuple[str, dict[str, dict]]:
-    """Write one sample's log (and sensor blobs); returns (current token, the sample's map tables)."""
+                  slot: int, sensors: bool) -> tuple[str, str, dict[str, dict]]:
+    """Write one sample's log (and sensor blobs); returns (current token, the token of the frame 0.5 s
+    earlier, the sample's map tables)."""
     plan, sim, roll, agents, ego, attempt = world.draw(split, index)
     m = plan.scene.roadmap
     crs, east, north = LOCATION_CRS[location]
@@ -266,11 +270,8 @@ def export_sample(world: EmbeddedWorld, split: str, index: int, root: Path, log_
             "anns": {"gt_boxes": boxes, "gt_names": names, "gt_velocity_3d": vel, "instance_tokens": tracks,
                      "track_tokens": tracks},
         })
-    log_path = root / "navsim_logs" / log_split / f"{log_name}.pkl"
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_open(log_path, "wb") as f:
-        pickle.dump(frames, f)
-    return token, map_tables(m, shift, base)
+    write_log(root / "navsim_logs" / log_split / f"{log_name}.pkl", frames)
+    return token, frame_tokens[CURRENT - 1], map_tables(m, shift, base)
 
 
 def hash_token(*parts) -> str:
@@ -285,12 +286,14 @@ def export_world(world: EmbeddedWorld, split: str, indices, root: Path, log_spli
     root = Path(root)
     log_split = log_split or split
     tables: dict[str, dict[str, dict[str, list]]] = {loc: {} for loc in maps.MAP_LOCATIONS}
-    tokens = []
+    tokens, earlier, log_names = [], [], []
     for n, index in enumerate(indices):
         location = maps.MAP_LOCATIONS[n % len(maps.MAP_LOCATIONS)]
-        token, sample_tables = export_sample(world, split, int(index), root, log_split, location,
-                                             n // len(maps.MAP_LOCATIONS), sensors)
+        token, before, sample_tables = export_sample(world, split, int(index), root, log_split, location,
+                                                     n // len(maps.MAP_LOCATIONS), sensors)
         tokens.append(token)
+        earlier.append(before)
+        log_names.append(f"mapworld-{split}-{int(index):06d}")
         merged = tables[location]
         for layer, columns in sample_tables.items():
             target = merged.setdefault(layer, {k: [] for k in columns})
@@ -300,7 +303,23 @@ def export_world(world: EmbeddedWorld, split: str, indices, root: Path, log_spli
         crs = LOCATION_CRS[location][0]
         non_empty = {name: cols for name, cols in layers.items() if cols["fid"]}
         maps.write_map(root / "maps", location, MAP_VERSIONS[location], non_empty, crs)
-    (root / "tokens.yaml").write_text("# navsim scene filter of the exported scenes\nnum_history_frames: 4\n"
-                                      "num_future_frames: 10\nframe_interval: 1\nhas_route: true\ntokens:\n"
-                                      + "".join(f"  - '{t}'\n" for t in tokens))
-    return {"root": str(root), "split": log_split, "scenes": len(tokens), "tokens": str(root / "tokens.yaml")}
+    with atomic_open(root / "tokens.yaml", "w") as f:
+        f.write(scene_filter(log_names, tokens + earlier))
+    return {"root": str(root), "split": log_split, "scenes": len(tokens), "ec_frames": len(earlier),
+            "tokens": str(root / "tokens.yaml")}
+
+
+def scene_filter(log_names: list[str], tokens: list[str]) -> str:
+    """A navsim scene-filter yaml that hydra instantiates as ``navsim.common.dataclasses.SceneFilter``,
+    laid out as navsim's ``config/common/train_test_split/scene_filter/navtest.yaml`` (4 history and
+    10 future frames, ``frame_interval`` 1, routes required). ``tokens`` holds every world sample's
+    token and then, for navsim v2's two-frame extended comfort (EC, ``run_pdm_score_one_stage.py``
+    ``infer_start_adjacent_mapping`` pairs each scored token with the scored token of the same log
+    0.5 s earlier), the token of each sample's frame 0.5 s earlier; a dataset read through it has the
+    world samples first, in order."""
+    lines = ["# navsim scene filter of the exported scenes (mapworld data export-navsim)",
+             "_target_: navsim.common.dataclasses.SceneFilter", "_convert_: 'all'", "",
+             "num_history_frames: 4", "num_future_frames: 10", "frame_interval: 1", "has_route: true", "",
+             "max_scenes: null", "log_names:", *(f"  - '{n}'" for n in log_names), "tokens:",
+             *(f"  - '{t}'" for t in tokens)]
+    return "\n".join(lines) + "\n"

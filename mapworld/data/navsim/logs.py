@@ -55,6 +55,42 @@ ANNOTATION_KEYS = {  # D Annotations (all of equal length)
 }
 
 
+NUMPY_2_MODULE = "numpy._core"  # numpy 2's name of its core; numpy 1 (navsim and nuplan-devkit pin 1.23) has none
+
+
+class _NumpyOnePickler(pickle._Pickler):
+    """A pickler that names numpy 2's core by its numpy 1 name, ``numpy.core``, which numpy 2 still
+    resolves: a log written under either numpy loads under both (numpy 2's own pickles reference
+    ``numpy._core.multiarray._reconstruct``, and numpy 1 raises ``No module named 'numpy._core'``)."""
+
+    def save_global(self, obj, name=None):
+        module = getattr(obj, "__module__", None) or ""
+        if module == NUMPY_2_MODULE or module.startswith(NUMPY_2_MODULE + "."):
+            name = name or obj.__qualname__
+            self.write(pickle.GLOBAL + f"numpy.core{module[len(NUMPY_2_MODULE):]}\n{name}\n".encode())
+            self.memoize(obj)
+            return
+        super().save_global(obj, name)
+
+
+def write_log(path: Path, frames: list[dict]) -> None:
+    """Write a log pickle that numpy 1 and 2 both load (:class:`_NumpyOnePickler`), atomically."""
+    from ...atomic import atomic_open
+
+    with atomic_open(path, "wb") as f:
+        _NumpyOnePickler(f, protocol=4).dump(frames)
+
+
+def numpy_2_references(data: bytes) -> list[str]:
+    """The names in a pickle's byte stream that only numpy 2 can import (``numpy._core...``), in order;
+    read with ``pickletools``, nothing is unpickled."""
+    import pickletools
+
+    return [str(arg).replace("\n", " ").replace(" ", ".", 1) if op.name == "GLOBAL" else str(arg)
+            for op, arg, _ in pickletools.genops(data)
+            if isinstance(arg, str) and arg.startswith(NUMPY_2_MODULE)]
+
+
 class NavsimDataError(ValueError):
     """NAVSIM data that cannot be read as NAVSIM lays it out; the message names the file, key or token."""
 
