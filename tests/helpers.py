@@ -74,7 +74,7 @@ def digest(sample: dict) -> str:
 # -- hand-built scoring scenes (empty drivable world, one lane id unless split) ----------------
 
 def hand_scene(agents, lanes_split=False):
-    """agents: list of (class, moving, per-step boxes (51, 5) callable of t)."""
+    """agents: list of (class, moving (a bool, or a callable of t), per-step boxes (51, 5) callable of t)."""
     g = SCENE_GRID
     a = max(len(agents), 1)
     boxes = torch.zeros(1, 51, a, 5)
@@ -86,7 +86,7 @@ def hand_scene(agents, lanes_split=False):
         for k in range(51):
             boxes[0, k, i] = torch.tensor(box_at(k * 0.1), dtype=torch.float32)
             valid[0, k, i] = True
-            moving[0, k, i] = mv
+            moving[0, k, i] = mv(k * 0.1) if callable(mv) else mv
     lane = torch.ones(1, g.height, g.width, dtype=torch.int16)
     if lanes_split:  # lane boundary along y = 0: the ego straddles two lanes
         lane[0, :, int((0.0 - g.y0) / g.res):] = 2

@@ -50,6 +50,20 @@ def test_side_swipe_depends_on_lane_keeping():
     assert _score(_drive(8.0, y=-0.2), straddling)[0] == 0.0
 
 
+def test_a_track_is_stopped_or_moving_as_first_observed_not_at_the_collision():
+    """navsim ``PDMScorer._calculate_no_at_fault_collision`` classifies a collision against
+    ``PDMObservation.unique_objects``: each track as it first appears (``update_replay``). The
+    side-swipe of a car that was stopped at t = 0 is a stopped-track collision, at fault; one that
+    was moving at t = 0 and is stopped when it touches the ego is a lateral one, not at fault."""
+    def box(t):
+        return [1.46 + 8.0 * t, 2.4 - 0.8 * t, 0.0, 4.5, 2.0]
+
+    pulled_away = _scene([(1, lambda t: t > 0.0, box)])
+    came_to_rest = _scene([(1, lambda t: t < 0.5, box)])
+    assert _score(_drive(8.0, y=-1.75), pulled_away)[0] == 0.0
+    assert _score(_drive(8.0, y=-1.75), came_to_rest)[0] == 1.0
+
+
 def test_ttc_flags_braking_late_behind_a_stopped_car():
     t = torch.arange(T, dtype=torch.float64) * 0.1
     s = torch.zeros(1, T, 11, dtype=torch.float64)

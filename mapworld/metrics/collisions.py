@@ -5,7 +5,10 @@ against the ``scene`` agent boxes (10 Hz, t = 0 ... 5 s; tokens are agent slots)
 
 NC: at every simulated step, each agent whose box overlaps the ego box (and is not on the
 proposal's ignore list) is classified, in this order: ego stopped (speed <= 0.05 m/s), track
-stopped (``scene.agent_moving`` false, i.e. speed <= 0.05 m/s, or a static object), track
+stopped (a static object, or ``scene.agent_moving`` false at the agent's *first observed* step:
+navsim's ``PDMScorer._calculate_no_at_fault_collision`` classifies against
+``PDMObservation.unique_objects``, which ``update_replay`` fills with each track as it first
+appears in the horizon, so a car that pulls away is a stopped track throughout), track
 behind the ego (bearing from the rear axle over 150 deg off the heading), ego front edge
 (front-left to front-right corner) touching the track, otherwise lateral. Stopped-track and front collisions are at fault, and lateral ones
 while the ego is in several lanes or off the drivable area; at fault scores 0 for vehicles,
@@ -157,7 +160,8 @@ def no_at_fault_collisions(states: torch.Tensor, areas: EgoAreas, scene: dict, e
     rows = torch.arange(states.shape[0])[:, None]
     st = states[rows, first]  # (B, A, 11) the ego at each agent's first collision
     ego_stopped = torch.hypot(st[..., VX], st[..., VY]) <= EGO_STOPPED
-    track_stopped = ~torch.gather(scene["agent_moving"][:, :steps], 1, first[:, None])[:, 0] | ~is_agent
+    _, seen = _first(scene["agent_valid"][:, :steps], 1)  # (B, A) the step each agent is first observed
+    track_stopped = ~torch.gather(scene["agent_moving"][:, :steps], 1, seen[:, None])[:, 0] | ~is_agent
     centres = boxes[rows, first, torch.arange(boxes.shape[2])[None], :2]  # (B, A, 2)
     behind = _bearing(st, centres) > math.radians(BEHIND_DEG)
     front = front_edge_touches(ego[rows, first], _agent_corners(boxes[rows, first, torch.arange(boxes.shape[2])[None]]))
