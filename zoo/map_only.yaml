@@ -15,7 +15,7 @@ model:
     noise_scale: 1.0
     resample_noise: false     # fixed draws: each mode keeps its identity (docs/models.md, measured)
     confidence_loss: softmax  # the paper's focal loss left the confidences at ln K: configs/ablations/confidence_focal.yaml
-    detach_confidence: true
+    detach_confidence: false  # shared features: detached, the confidences stayed uniform (measured)
     lr: 6.0e-4  # the paper's AdamW lr
     weight_decay: 1.0e-4
     lr_schedule: cosine

@@ -19,7 +19,7 @@ model:
     noise_scale: 1.0
     resample_noise: false     # fixed draws: each mode keeps its identity (docs/models.md, measured)
     confidence_loss: softmax  # the paper's focal loss left the confidences at ln K: configs/ablations/confidence_focal.yaml
-    detach_confidence: true
+    detach_confidence: false  # shared features: detached, the confidences stayed uniform (measured)
     world_model: true
     path_integral: true
     world_model_mask_tokens: true

@@ -28,10 +28,11 @@ Where the paper is silent, this implementation chooses (options named in bracket
    could all be driven to 0 to cancel it). Departure, measured (docs/models.md): at the focal loss's
    0.01 prior the negatives get almost no gradient (4e-6 against 0.98 for the positive), so the
    confidences stayed at ln K (NLL 2.23 / 2.24 for K = 10 on the CPU schedule) where the softmax
-   learned (0.93). ``detach_confidence`` (default true) lets the confidence read the mode features
-   without reshaping them, so the regression alone spreads the modes (without it the softmax run
-   lost half its diversity: 2.88 m against 6.41 m). ``focal`` with ``detach_confidence: false`` is
-   the paper's (``configs/ablations/confidence_focal.yaml``).
+   learned (0.93). ``detach_confidence`` lets the confidence read the mode features without
+   reshaping them; measured, it leaves the confidences uniform in evaluation (val NLL = ln 4 for
+   MAP-only after the CPU schedule), so the default keeps the paper's shared features
+   (``configs/ablations/confidence_detached.yaml``). ``focal`` is the paper's loss
+   (``configs/ablations/confidence_focal.yaml``).
 3. *psi and the noise* [``noise_dim``, ``noise_scale``, ``resample_noise``, ``noise_seed``]: psi =
    Linear-ReLU-Linear from a ``noise_dim``-d z^(k) ~ N(0, I) scaled by the noise factor (appendix
    table 9). Departure, measured: the K draws are fixed by ``noise_seed`` (a buffer) in training as
@@ -118,7 +119,7 @@ class MaskedActionPlanner(nn.Module):
     def __init__(self, num_modes: int, layers: int, d_model: int = 256, heads: int = 8, d_ffn: int = 1024,
                  history_steps: int = HISTORY_POSES, future_steps: int = NUM_POSES, history_layers: int = 1,
                  noise_scale: float = 1.0, noise_dim: int = 64, noise_seed: int = 0, resample_noise: bool = False,
-                 residual_scale: float = 8.0, dropout: float = 0.1, detach_confidence: bool = True):
+                 residual_scale: float = 8.0, dropout: float = 0.1, detach_confidence: bool = False):
         super().__init__()
         self.num_modes, self.noise_scale, self.future_steps = num_modes, noise_scale, future_steps
         self.detach_confidence = detach_confidence
@@ -260,7 +261,7 @@ class MAPWorld(TransFuser):
                  world_model_horizons: tuple[float, ...] = (4.0,), world_model_target: str = "future_frame",
                  future_bev_horizons: tuple[float, ...] | None = None, world_model_weight: float = 1.0,
                  trajectory_weight: float = 12.0, trajectory_cls_weight: float = 10.0,
-                 trajectory_reg_weight: float = 8.0, confidence_loss: str = "softmax", detach_confidence: bool = True,
+                 trajectory_reg_weight: float = 8.0, confidence_loss: str = "softmax", detach_confidence: bool = False,
                  agent_class_weight: float = 10.0,
                  agent_box_weight: float = 1.0, bev_semantic_weight: float = 14.0, lr: float = 6e-4,
                  weight_decay: float = 1e-4, lr_schedule: str = "cosine", **kwargs):
