@@ -9,7 +9,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from mapworld.leaderboard import files_hash
+from mapworld.leaderboard import files_hash, superseded_entries
 
 ROOT = pathlib.Path(__file__).parents[1]
 RECORDS = sorted((ROOT / "results").glob("*/runs/*/seed_*/record.json"))
@@ -29,8 +29,10 @@ def test_committed_run_records_match_the_configs_and_cover_the_split(record, mon
     monkeypatch.chdir(ROOT)
     r = json.loads(record.read_text())
     assert r["status"] in ("done", "failed") and r["commit"] and r["wall_s"] > 0
-    assert files_hash(r["configs"] + ([r["given_ckpt"]] if r.get("given_ckpt") else [])) == r["config_hash"], \
-        f"{record}: its configs changed since the run; rerun the leaderboard"
+    # a run whose configs changed since must be marked superseded on its board (results/<board>/superseded.json)
+    if files_hash(r["configs"] + ([r["given_ckpt"]] if r.get("given_ckpt") else [])) != r["config_hash"]:
+        assert r["entry"] in superseded_entries(record.parents[3]), \
+            f"{record}: its configs changed since the run; rerun the leaderboard or mark the entry superseded"
     if r["status"] == "done":
         size = data_from_configs(r["configs"]).source.world.size(r["split"])
         rows = _scenes(r["per_scene"])
@@ -46,9 +48,11 @@ def test_committed_leaderboards_are_the_means_of_their_runs(board, monkeypatch):
         assert result[key], key
     assert result["wall_s"] >= 0 and result["runs_wall_s"] > 0  # wall_s: this call's runs (0 when it only tabulated)
     runs = [json.loads(p.read_text()) for p in board.parent.glob("runs/*/seed_*/record.json")]
+    superseded = superseded_entries(board.parent)
     for row in result["rows"]:
         done = [r for r in runs if r["entry"] == row["entry"] and r["status"] == "done"]
-        assert files_hash(done[0]["configs"]) == result["config_hashes"][row["entry"]] if done else True
+        if done and row["entry"] not in superseded:
+            assert files_hash(done[0]["configs"]) == result["config_hashes"][row["entry"]], row["entry"]
         if row["status"] != "done":
             continue
         assert row["seeds"] == len(done)
