@@ -203,9 +203,9 @@ def _calibration(profile) -> dict[str, dict]:
 
 
 def export_sample(world: EmbeddedWorld, split: str, index: int, root: Path, log_split: str, location: str,
-                  slot: int, sensors: bool) -> tuple[str, str, dict[str, dict]]:
-    """Write one sample's log (and sensor blobs); returns (current token, the token of the frame 0.5 s
-    earlier, the sample's map tables)."""
+                  slot: int, sensors: bool) -> tuple[str, str, str, dict[str, dict]]:
+    """Write one sample's log (and sensor blobs); returns (log name, current token, the token of the
+    frame 0.5 s earlier, the sample's map tables)."""
     plan, sim, roll, agents, ego, attempt = world.draw(split, index)
     m = plan.scene.roadmap
     crs, east, north = LOCATION_CRS[location]
@@ -271,7 +271,7 @@ def export_sample(world: EmbeddedWorld, split: str, index: int, root: Path, log_
                      "track_tokens": tracks},
         })
     write_log(root / "navsim_logs" / log_split / f"{log_name}.pkl", frames)
-    return token, frame_tokens[CURRENT - 1], map_tables(m, shift, base)
+    return log_name, token, frame_tokens[CURRENT - 1], map_tables(m, shift, base)
 
 
 def hash_token(*parts) -> str:
@@ -289,11 +289,11 @@ def export_world(world: EmbeddedWorld, split: str, indices, root: Path, log_spli
     tokens, earlier, log_names = [], [], []
     for n, index in enumerate(indices):
         location = maps.MAP_LOCATIONS[n % len(maps.MAP_LOCATIONS)]
-        token, before, sample_tables = export_sample(world, split, int(index), root, log_split, location,
-                                                     n // len(maps.MAP_LOCATIONS), sensors)
+        log_name, token, before, sample_tables = export_sample(world, split, int(index), root, log_split, location,
+                                                               n // len(maps.MAP_LOCATIONS), sensors)
+        log_names.append(log_name)
         tokens.append(token)
         earlier.append(before)
-        log_names.append(f"mapworld-{split}-{int(index):06d}")
         merged = tables[location]
         for layer, columns in sample_tables.items():
             target = merged.setdefault(layer, {k: [] for k in columns})

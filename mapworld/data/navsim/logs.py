@@ -86,7 +86,7 @@ def numpy_2_references(data: bytes) -> list[str]:
     read with ``pickletools``, nothing is unpickled."""
     import pickletools
 
-    return [str(arg).replace("\n", " ").replace(" ", ".", 1) if op.name == "GLOBAL" else str(arg)
+    return [arg.replace(" ", ".", 1) if op.name == "GLOBAL" else arg  # GLOBAL's argument is "module name"
             for op, arg, _ in pickletools.genops(data)
             if isinstance(arg, str) and arg.startswith(NUMPY_2_MODULE)]
 

@@ -69,19 +69,20 @@ def map_problems(maps_root: Path) -> tuple[list[str], int]:
 def scene_filter_problems(tokens_path: Path, logs_root: Path, roots: DataRoots) -> tuple[list[str], list[str]]:
     """(problems, tokens whose EC is NaN) of a scene filter against the logs under ``logs_root``."""
     log_names, tokens = read_token_list(tokens_path)
-    where: dict[str, tuple[str, int, list[dict]]] = {}
+    wanted = None if log_names is None else set(log_names)
+    where: dict[str, tuple[int, list[dict]]] = {}  # token -> (frame index, its log's frames)
     for path in sorted(logs_root.glob("*/*.pkl")):
-        if log_names is not None and path.stem not in log_names:
+        if wanted is not None and path.stem not in wanted:
             continue
         frames = load_log(path, roots, annotated=False)
         for j, frame in enumerate(frames):
-            where[str(frame["token"])] = (path.stem, j, frames)
+            where[str(frame["token"])] = (j, frames)
     problems = [f"{tokens_path}: token {t!r} is in no log under {logs_root}" for t in tokens if t not in where]
     scored, nan_ec = set(tokens), []
     for t in tokens:
         if t not in where:
             continue
-        _, j, frames = where[t]
+        j, frames = where[t]
         previous = frames[j - 1] if j else None
         adjacent = previous is not None and str(previous["token"]) in scored and \
             0 < (frames[j]["timestamp"] - previous["timestamp"]) * 1e-6 < EC_GAP_S
