@@ -110,6 +110,18 @@ def test_samples_follow_the_contract_and_the_logs(navsim_root):
     assert len(late) == 1 and int(scene["agent_valid"][:, late[0]].float().argmax()) == 15
     assert scene["speed_limit"].item() == pytest.approx(13.4)
     assert scene["ego_state"][3] == pytest.approx(6.0)
+    # the devkit's initial state (navsim's ego_status_to_ego_state): no steering, steering rate, yaw rate
+    assert torch.all(scene["ego_state"][7:] == 0) and torch.all(scene["ego_past_states"][:, 7:] == 0)
+
+
+def test_extended_comfort_pairs_follow_the_scored_frames():
+    """navsim's ``infer_start_adjacent_mapping``: a token has EC only if its log's frame 0.5 s earlier
+    is scored too."""
+    from mapworld.data.navsim.source import SceneRef, paired_with_earlier_frames
+
+    a, b = Path("a.pkl"), Path("b.pkl")
+    refs = [SceneRef(a, 5, "t5"), SceneRef(a, 6, "t6"), SceneRef(a, 8, "t8"), SceneRef(b, 7, "u7"), SceneRef(a, 4, "t4")]
+    assert [r.prev_scored for r in paired_with_earlier_frames(refs)] == [True, True, False, False, False]
 
 
 def test_the_logged_expert_scores_as_a_compliant_driver(navsim_root):
@@ -339,7 +351,8 @@ def test_submission_has_navsims_pickled_layout(navsim_root, tmp_path, monkeypatc
 
 EXACT = ("features.ego_status", "features.history", "targets.trajectory", "targets.agent_states",
          "targets.agent_labels", "scene.lane_id", "scene.intersection", "scene.red_light_at_frames",
-         "scene.speed_limit", "scene.agent_valid", "scene.agent_boxes_m", "scene.ego_state", "scene.route_m")
+         "scene.speed_limit", "scene.agent_valid", "scene.agent_boxes_m", "scene.ego_state", "scene.route_m",
+         "scene.prev_scored")
 
 
 def test_exported_world_reads_back_as_the_world_produced_it():

@@ -40,6 +40,7 @@ def _scene(agents=(), speed=10.0, human=None):
     t = torch.arange(51, dtype=torch.float64) * 0.1
     hx = (lambda t: speed * t) if human is None else human
     scene["expert_future"] = torch.stack([hx(t), torch.zeros_like(t), torch.zeros_like(t)], -1)[None].float()
+    scene["prev_scored"] = torch.tensor([[True]])
     return scene
 
 
@@ -120,6 +121,17 @@ def test_extended_comfort_compares_with_the_earlier_plan():
     assert smooth["v2_ec"].item() == 1.0 and jolt["v2_ec"].item() == 0.0
     assert jolt["epdms"].item() == pytest.approx(14 / 16)
     assert math.isnan(alone["v2_ec"].item()) and alone["epdms"].item() == 1.0  # weight dropped: / 14
+
+
+def test_extended_comfort_is_nan_where_the_earlier_frame_is_not_scored():
+    """navsim's ``create_scene_aggregators`` computes EC only for tokens that
+    ``infer_start_adjacent_mapping`` pairs with a scored earlier frame; the others keep NaN and
+    ``compute_final_scores`` drops EC's weight (14 of 16 remain)."""
+    scene = _scene()
+    scene["prev_scored"] = torch.tensor([[False]])
+    braking = _poses(lambda t: 10 * t - 1.2 * t**2)
+    unpaired = _score(_plan(), scene, prev_plan=braking, prev_state=scene["ego_state"])
+    assert math.isnan(unpaired["v2_ec"].item()) and unpaired["epdms"].item() == 1.0
 
 
 def test_human_filter_forgives_what_the_human_also_fails():

@@ -82,7 +82,7 @@ SPEC: tuple[Key, ...] = (
     Key("features", "prev.pose", (3,), "float32", "eval", "rear-axle pose of the frame 0.5 s earlier, current frame"),
     Key("features", "prev.ego_state", (11,), "float32", "eval",
         "NAVSIM StateIndex of the earlier frame in its own frame: x, y, heading, vx, vy, ax, ay, steer, "
-        "steer rate, yaw rate, yaw acceleration"),
+        "steer rate, yaw rate, yaw acceleration (the last four 0, as the devkit's initial state)"),
     Key("features", "prev.camera", (3, "CH", "CW"), "float32", "eval_sensors", "camera of the frame 0.5 s earlier"),
     Key("features", "prev.lidar", (1, "LH", "LW"), "float32", "eval_sensors", "LiDAR of the frame 0.5 s earlier"),
     # targets
@@ -118,6 +118,9 @@ SPEC: tuple[Key, ...] = (
     Key("scene", "ego_past", (16, 3), "float32", "always", "ego rear-axle poses at 10 Hz, t = -1.5 ... 0 s"),
     Key("scene", "ego_past_states", (15, 11), "float32", "always",
         "NAVSIM StateIndex of the ego at t = -1.5 ... -0.1 s (poses in the t = 0 frame), for EPDMS history comfort"),
+    Key("scene", "prev_scored", (1,), "bool", "always",
+        "the frame 0.5 s earlier is scored too, so EPDMS pairs the two for EC (navsim's "
+        "infer_start_adjacent_mapping); EC is NaN where not"),
     Key("scene", "expert_future", ("T", 3), "float32", "always", "logged expert poses at 10 Hz, t = 0 ... 5 s"),
     Key("scene", "alt_futures", ("K", "T", 3), "float32", "eval", "alternative expert futures at 10 Hz"),
     # meta

@@ -42,7 +42,8 @@ MAX_SCORED_MODES = 6
 SCORE_KEYS = V1_KEYS + V2_KEYS
 PDMS_FIELDS = ("drivable", "lane_id", "intersection", "oncoming", "light_id", "light_red", "route", "route_valid",
                "agent_boxes", "agent_class", "agent_valid", "agent_moving", "speed_limit", "ego_state")
-EPDMS_FIELDS = {"ego_past_states": "history comfort (HC)", "expert_future": "the human filter"}
+EPDMS_FIELDS = {"ego_past_states": "history comfort (HC)", "expert_future": "the human filter",
+                "prev_scored": "extended comfort (EC)"}
 
 
 class MissingSceneField(KeyError):
@@ -105,9 +106,10 @@ def score_plans(plan, scene: dict, prev_plan=None, prev_state: torch.Tensor | No
     (B, M, 8, 3) also the diagnostics of :data:`MODE_KEYS` (:func:`mode_scores`; ``mode_probs``
     uniform when absent, ``mode_world_ce`` a world model's per-mode cross-entropy).
     ``prev_plan`` (B, 8, 3) is the plan made on the frame 0.5 s earlier, in that frame, and
-    ``prev_state`` (B, 11) its initial state (``features.prev.ego_state``); without them EC is NaN
-    and EPDMS divides by 14. ``closed`` takes a precomputed :func:`pdm_closed` result (NAVSIM's
-    metric cache). ``epdms=False`` computes PDMS (v1) alone: no human run, no EC, no v2 keys.
+    ``prev_state`` (B, 11) its initial state (``features.prev.ego_state``); without them, and where
+    ``scene.prev_scored`` is False, EC is NaN and EPDMS divides by 14. ``closed`` takes a
+    precomputed :func:`pdm_closed` result (NAVSIM's metric cache). ``epdms=False`` computes PDMS
+    (v1) alone: no human run, no EC, no v2 keys.
     """
     require(scene, PDMS_FIELDS, "PDMS")
     if epdms:
@@ -143,6 +145,9 @@ def score_plans(plan, scene: dict, prev_plan=None, prev_state: torch.Tensor | No
             if r:
                 ec[i] = 0.0
                 reasons[i] = "; ".join(x for x in (reasons[i], r) if x)
+        # navsim pairs a token with its earlier frame only where that frame is scored too; EC is NaN
+        # elsewhere (``create_scene_aggregators`` starts the column at NaN)
+        ec = torch.where(scene["prev_scored"].reshape(b).cpu(), ec, torch.full_like(ec, math.nan))
     filtered = human_filter(s, human) if human_penalty_filter else s
     out.update(v2_aggregate(filtered, ec=ec, ep=ep))
     return _finish(out, rejected, reasons, scene, modes, mode_probs, closed, max_modes, mode_world_ce)

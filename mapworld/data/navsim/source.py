@@ -13,7 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -36,8 +36,8 @@ from .logs import (
 )
 from .scene import agent_tracks, ego_context, map_context
 
-READER_VERSION = 2  # bump when a feature, target or scene array read from NAVSIM changes
-# 2: targets.future_frame_bev_semantic
+READER_VERSION = 3  # bump when a feature, target or scene array read from NAVSIM changes
+# 2: targets.future_frame_bev_semantic; 3: the devkit's initial state (steering, yaw rate 0), scene.prev_scored
 
 
 @dataclass(frozen=True)
@@ -88,6 +88,16 @@ class SceneRef:
     log: Path
     current: int
     token: str
+    prev_scored: bool = False  # the split also holds the log's frame 0.5 s earlier (EC pairs them)
+
+
+def paired_with_earlier_frames(refs: list[SceneRef]) -> list[SceneRef]:
+    """``refs`` with ``prev_scored`` set where the log's frame before the current one (0.5 s earlier) is
+    a scene of the same list: navsim v2's ``infer_start_adjacent_mapping``
+    (``navsim/planning/script/run_pdm_score_one_stage.py``) pairs a token with the scored token just
+    before it in its log when they are at most 0.55 s apart, and EC exists only for paired tokens."""
+    scored = {(ref.log, ref.current) for ref in refs}
+    return [replace(ref, prev_scored=(ref.log, ref.current - 1) in scored) for ref in refs]
 
 
 class NavsimSource(DataSource):
@@ -146,9 +156,10 @@ class NavsimSource(DataSource):
                 if unknown:
                     raise NavsimDataError(f"{spec.tokens}: {len(unknown)} token(s) name no scene of {folder} "
                                           f"(first: {unknown[0]!r})")
-                self._scenes[split] = [found[t] for t in tokens]
+                refs = [found[t] for t in tokens]
             else:
-                self._scenes[split] = list(found.values())
+                refs = list(found.values())
+            self._scenes[split] = paired_with_earlier_frames(refs)
         return self._scenes[split]
 
     def identity(self, split: str) -> str:
@@ -264,7 +275,8 @@ class NavsimDataset(Dataset):
         sample["targets"] = targets
         if "scene" in self.groups:
             scene = {**map_context(nuplan_map, frames, h, src.drivable_layers),
-                     **agent_tracks(frames, h, origin, src.max_agents), **ego_context(frames, h, earliest)}
+                     **agent_tracks(frames, h, origin, src.max_agents), **ego_context(frames, h, earliest),
+                     "prev_scored": np.array([ref.prev_scored])}
             sample["scene"] = scene
         if self.evaluation:
             p = max(h - 1, 0)

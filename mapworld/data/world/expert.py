@@ -18,7 +18,7 @@ import numpy as np
 
 from .geometry import cumulative_length, poses_to_local, to_local
 from .maps import RoadMap
-from .scenarios import EGO_WHEEL_BASE, LANE_CHANGE_S, OVERTAKE_S, EgoIntent, Plan, draw_driver, ego_vehicle
+from .scenarios import LANE_CHANGE_S, OVERTAKE_S, EgoIntent, Plan, draw_driver, ego_vehicle
 from .traffic import DT, K_NOW, Rollout, Simulator, build_path
 
 COMMAND_LOOKAHEAD = 20.0  # m, NAVSIM helpers/driving_command.py
@@ -61,19 +61,17 @@ def ego_states(poses: np.ndarray, speed: np.ndarray, accel: np.ndarray, ks, orig
 
     (x, y, heading, vx, vy, ax, ay, steering angle, steering rate, yaw rate, yaw acceleration);
     velocities and accelerations are body-frame at the rear axle, which moves along its
-    heading, so vy = 0 and ay = v * yaw rate.
+    heading, so vy = 0 and ay = v * yaw rate. Steering angle and rate, yaw rate and yaw
+    acceleration are 0, as in the state the devkit simulates from: navsim's
+    ``ego_status_to_ego_state`` (``navsim/planning/scenario_builder/navsim_scenario_utils.py``)
+    builds it with ``tire_steering_angle=0`` and nuPlan's ``EgoState.build_from_rear_axle``
+    defaults (angular velocity, angular acceleration and steering rate 0).
     """
     ks = np.asarray(ks)
-    h = np.unwrap(poses[:, 2])
-    yaw_rate = np.gradient(h, DT)
-    yaw_acc = np.gradient(yaw_rate, DT)
-    curvature = yaw_rate / np.maximum(speed, 0.5)
-    steer = np.arctan(EGO_WHEEL_BASE * curvature)
-    steer_rate = np.gradient(steer, DT)
+    yaw_rate = np.gradient(np.unwrap(poses[:, 2]), DT)
     out = np.zeros((len(ks), 11), np.float32)
     out[:, :3] = poses_to_local(poses[ks], origin)
     out[:, 3], out[:, 5], out[:, 6] = speed[ks], accel[ks], speed[ks] * yaw_rate[ks]
-    out[:, 7], out[:, 8], out[:, 9], out[:, 10] = steer[ks], steer_rate[ks], yaw_rate[ks], yaw_acc[ks]
     return out
 
 

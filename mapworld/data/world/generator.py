@@ -352,6 +352,7 @@ class EmbeddedWorld:
             "ego_past_states": expert.ego_states(ego, roll.v[0], roll.a[0], range(K_NOW - PAST_STEPS + 1, K_NOW),
                                                  origin),
             "expert_future": poses_to_local(ego[K_NOW:K_NOW + HORIZON_STEPS], origin).astype(np.float32),
+            "prev_scored": np.array([True]),  # a world sample carries its earlier frame (the export scores both)
         }
 
 
