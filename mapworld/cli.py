@@ -60,6 +60,15 @@ def _bench(args: argparse.Namespace) -> None:
 
         print_result(round_trip(args.n, split=args.split if args.split != "test" else "val", profile=args.profile,
                                 sensors=not args.no_sensors, seed=args.seed, scores=True))
+    elif args.what == "navsim-official":
+        from .data.navsim.devkit import cross_check
+
+        needed = [f"--{n.replace('_', '-')}" for n in ("root", "python", "navsim_v1", "navsim_v2", "nuplan")
+                  if not getattr(args, n)]
+        if needed:
+            raise ValueError(f"bench navsim-official: {', '.join(needed)} required (docs/navsim.md)")
+        work = args.out if args.out != "outputs/schedule" else "outputs/navsim_official"
+        print_result(cross_check(args.root, args.python, args.navsim_v1, args.navsim_v2, args.nuplan, work))
     elif args.what in ("confidence", "world-model-target"):
         from .bench_map_world import bench_confidence, bench_world_model_target
 
@@ -351,12 +360,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_preview)
     b = sub.add_parser("bench", help="benchmarks; the last line printed is JSON")
     b.add_argument("what", choices=["data", "score", "train", "schedule", "sensors", "latency", "diffusion-noise",
-                                    "navsim-roundtrip", "confidence", "world-model-target"],
+                                    "navsim-roundtrip", "navsim-official", "confidence", "world-model-target"],
                    help="schedule: fit a zoo config on its default schedule (timed), then test its best checkpoint; "
                         "sensors: PDMS of a checkpoint with the camera or the LiDAR blanked; "
                         "latency: inference ms per sample of registered models, ratios to the last one; "
                         "diffusion-noise: how much start noise a trained DiffusionDrive removes; "
                         "navsim-roundtrip: export world samples as NAVSIM data, read them back, compare; "
+                        "navsim-official: score an export with the official navsim v1.1 / v2.2 and with our suite; "
                         "confidence: does a multi-mode planner's confidence learn (--steps, --n val scenes); "
                         "world-model-target: MAP-World's world-model CE for the expert vs a candidate 5 m aside")
     b.add_argument("--models", nargs="+", help="latency: registered model names; ratios are against the last")
@@ -383,6 +393,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-sensors", action="store_true", help="world, targets and scene context only")
     b.add_argument("--from-cache", metavar="DIR", help="read rate of a feature cache instead")
     b.add_argument("--breakdown", action="store_true", help="milliseconds per stage of sample generation")
+    b.add_argument("--root", help="navsim-official: an export of mapworld data export-navsim")
+    b.add_argument("--python", help="navsim-official: the devkit environment's interpreter (numpy 1.23)")
+    b.add_argument("--navsim-v1", help="navsim-official: a navsim v1.1 checkout (0811876c)")
+    b.add_argument("--navsim-v2", help="navsim-official: a navsim v2.2 checkout (0a380a90)")
+    b.add_argument("--nuplan", help="navsim-official: a nuplan-devkit checkout (e9241677)")
     b.set_defaults(func=_bench)
     d = sub.add_parser("data", help="feature caches: build and verify")
     dsub = d.add_subparsers(dest="action", required=True)

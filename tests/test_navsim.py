@@ -368,7 +368,9 @@ def test_exported_world_reads_back_as_the_world_produced_it():
     a = report["agreement"]
     for key in EXACT:
         assert a[key]["max"] < 1e-5, (key, a[key])
-    assert a["scene.drivable"]["mean"] < 1e-4 and a["scene.drivable"]["max"] < 1e-3
+    # repaired lane groups (valid geometry for the devkit) can flip a row of cells along an edge that lies
+    # on the sub-pixel rounding boundary (docs/navsim.md): 1.1e-4 of the cells, at most 1.0e-3 of one sample
+    assert a["scene.drivable"]["mean"] < 2.5e-4 and a["scene.drivable"]["max"] < 2e-3
     assert a["scene.route_valid"]["max"] <= 0.01  # at most 1 % of a sample's route points, at the ends
     assert a["targets.bev_semantic"]["mean"] < 5e-4 and a["targets.bev_semantic"]["max"] < 0.02
     assert a["targets.future_bev_semantic"]["mean"] < 5e-4

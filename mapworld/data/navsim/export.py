@@ -13,8 +13,8 @@ navsim v2's extended comfort pairs with it. Under the root:
   other frames name files that are not written;
 - ``maps/nuplan-maps-v1.0.json`` and ``maps/<location>/<version>/map.gpkg`` in the nuPlan schema.
   The samples' maps share nuPlan's four locations: sample i goes to location ``i % 4``, 1.5 km
-  apart along the northing, stored in WGS84 with each city's UTM zone as ``projectedCoordSystem``
-  (some lane-group unions are invalid there: docs/navsim.md, ``mapworld data verify-navsim``).
+  apart along the northing, stored in WGS84 with each city's UTM zone as ``projectedCoordSystem``,
+  every geometry valid in both (``maps.stored_geometry``).
 
 How the world's objects map onto nuPlan layers:
 

@@ -192,6 +192,47 @@ def open_map(maps_root: str, location: str) -> NuPlanMap:
     return NuPlanMap(Path(maps_root), location)
 
 
+REPAIR_WIDTH = 5e-8  # m: the outward buffer that closes a repaired polygon's pinches
+REPAIR_AREA_TOLERANCE = 1e-4  # m^2: the most a repair may change a polygon's area
+
+
+def _polygonal(geometry):
+    """The polygons of ``shapely.make_valid``'s answer (it may add the lines of collapsed parts)."""
+    if geometry.geom_type == "GeometryCollection":
+        return shapely.union_all([g for g in geometry.geoms if g.geom_type in ("Polygon", "MultiPolygon")])
+    return geometry
+
+
+def stored_geometry(geometry, to_stored, to_projected, where: str):
+    """``geometry`` (projected metres) in the stored CRS, such that it is valid there and again once the
+    devkit reprojects it to the projected CRS (``GPKGMapsDB.load_vector_layer`` ``to_crs``), the copy
+    NAVSIM's scorer intersects (GEOS raises ``TopologyException`` on an invalid one).
+
+    Polygons unioned from touching lanes can touch themselves at a point; moved to UTM coordinates
+    (4.7e6 m) or through WGS84 and back, rounding turns the touch into a crossing. Such a polygon is
+    repaired in metres: ``shapely.make_valid``, then an outward mitred buffer of ``REPAIR_WIDTH``
+    that closes the pinches, so that the next rounding cannot reopen them. A repair that changes the
+    area by more than ``REPAIR_AREA_TOLERANCE`` or leaves the geometry invalid raises, naming ``where``."""
+
+    def there_and_back(g):
+        stored = shapely.transform(g, lambda xy: np.stack(to_stored.transform(xy[:, 0], xy[:, 1]), axis=1))
+        back = shapely.transform(stored, lambda xy: np.stack(to_projected.transform(xy[:, 0], xy[:, 1]), axis=1))
+        return stored, back
+
+    stored, back = there_and_back(geometry)
+    if geometry.is_valid and stored.is_valid and back.is_valid:
+        return stored
+    if geometry.geom_type not in ("Polygon", "MultiPolygon"):
+        raise ValueError(f"{where}: invalid {geometry.geom_type} ({shapely.is_valid_reason(geometry)})")
+    repaired = _polygonal(shapely.make_valid(geometry)).buffer(REPAIR_WIDTH, join_style="mitre", mitre_limit=10.0)
+    stored, back = there_and_back(repaired)
+    change = abs(back.area - geometry.area)
+    if not (stored.is_valid and back.is_valid) or change > REPAIR_AREA_TOLERANCE:
+        raise ValueError(f"{where}: invalid polygon ({shapely.is_valid_reason(geometry)}) that a repair does not "
+                         f"fix within {REPAIR_AREA_TOLERANCE:g} m^2 (area change {change:.2g} m^2)")
+    return stored
+
+
 def write_map(maps_root: Path, location: str, version: str, layers: dict[str, dict], projected_crs: str,
               stored_crs: str = "EPSG:4326") -> Path:
     """Write ``<maps_root>/<location>/<version>/map.gpkg`` in the nuPlan schema and record the version
@@ -200,7 +241,8 @@ def write_map(maps_root: Path, location: str, version: str, layers: dict[str, di
     ``layers`` maps a layer of :data:`SCHEMA` to ``{"fid": ints, "geometry": shapely geometries in
     projected_crs metres, <column>: values (None: NULL), ...}``; the schema's other layers are written
     empty. Geometries are stored in ``stored_crs`` (the devkit reprojects every layer to the ``meta``
-    table's ``projectedCoordSystem``). The file is written under a temporary name and renamed.
+    table's ``projectedCoordSystem``), each valid there and after that reprojection
+    (:func:`stored_geometry`). The file is written under a temporary name and renamed.
     """
     from pyogrio import raw
     from pyproj import Transformer
@@ -215,6 +257,7 @@ def write_map(maps_root: Path, location: str, version: str, layers: dict[str, di
     tmp = folder / "map.partial.gpkg"
     tmp.unlink(missing_ok=True)
     to_stored = Transformer.from_crs(projected_crs, stored_crs, always_xy=True)
+    to_projected = Transformer.from_crs(stored_crs, projected_crs, always_xy=True)
     meta = {"key": np.array(["projectedCoordSystem"], dtype=object), "value": np.array([projected_crs], dtype=object)}
     raw.write(str(tmp), None, list(meta.values()), list(meta), layer="meta", driver="GPKG")
     for name, (kind, column_types) in SCHEMA.items():
@@ -233,9 +276,8 @@ def write_map(maps_root: Path, location: str, version: str, layers: dict[str, di
                 dtype = np.int64 if kind_of == "int" else np.float64
                 fields[key] = np.array([0 if v is None else v for v in values], dtype=dtype)
             masks.append(null)
-        moved = shapely.transform(np.asarray(geometry, dtype=object),
-                                  lambda xy: np.stack(to_stored.transform(xy[:, 0], xy[:, 1]), axis=1)) \
-            if geometry else np.array([], dtype=object)
+        moved = np.array([stored_geometry(g, to_stored, to_projected, f"{location} layer {name!r} fid {fid}")
+                          for g, fid in zip(geometry, fids, strict=True)], dtype=object)
         wkb = np.array([shapely.to_wkb(g) for g in moved], dtype=object)
         if len(moved) and any(g.geom_type not in (kind, "Multi" + kind) for g in moved):
             raise ValueError(f"layer {name!r}: geometries must be {kind}s")

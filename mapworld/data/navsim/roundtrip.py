@@ -55,7 +55,7 @@ def compare(world: dict, navsim: dict) -> dict[str, float]:
     for key in ("expert_future", "ego_past"):
         out[f"scene.{key}_m"] = float(np.abs(ws[key][..., :2] - ns[key][..., :2]).max())
     out["scene.ego_state"] = float(np.abs(ws["ego_state"] - ns["ego_state"]).max())
-    out["scene.prev_scored"] = float(ws["prev_scored"] != ns["prev_scored"])
+    out["scene.prev_scored"] = float((ws["prev_scored"] != ns["prev_scored"]).any())
     # agents at the 2 Hz frames, matched by their t = 0 box (same nearest-first order unless tied)
     wv, nv = ws["agent_valid"][::5], ns["agent_valid"][::5]
     shared = wv & nv
