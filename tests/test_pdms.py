@@ -156,6 +156,41 @@ def test_pdm_closed_follows_the_route_and_stops_for_a_stopped_car():
     assert rammer["v1_nc"].item() == 0.0 and rammer["pdms"].item() == 0.0
 
 
+def test_pdm_closed_plans_from_the_t0_observation():
+    """navsim's PDM-Closed sees the scene at t = 0 only (``PDMObservation.update``): a light red at
+    t = 0 stays red for it even if it turns green after 1 s, and a lead car is forecast at its t = 0
+    speed even where the log has it brake."""
+    scene = _scene()
+    scene["light_id"][0, int((30.0 - G.x0) / G.res):int((34.0 - G.x0) / G.res)] = 1
+    scene["light_red"][0, 0, :10] = True  # green from 1 s on
+    for version in ("v1", "v2"):
+        assert pdm_closed(scene, scene["ego_state"].double())[version]["plan"][0, -1, 0].item() < 30.0 - 4.05
+    # a lead car 25 m ahead at 10 m/s that brakes hard after 1 s in the log: PDM-Closed keeps following it
+    lead = _scene([(1, True, lambda t: [25.0 + 10.0 * min(t, 1.0) + (0.0 if t < 1 else 0.1 * (t - 1)), 0.0, 0.0,
+                                         4.5, 2.0])])
+    plan = pdm_closed(lead, lead["ego_state"].double())["v1"]["plan"]
+    assert plan[0, -1, 0].item() > 32.0  # seeing the log, it would stop before 35 - 2.25 - 4.05 = 28.7 m
+
+
+def test_pdm_closed_idm_follows_navsims_batch_idm_policy():
+    """``BatchIDMPolicy.propagate`` with explicit Euler steps of 0.1 s; ``PDMGenerator`` searches the
+    leading agent at even steps only, so step 1 uses the zero row it starts from (gap clamped to the
+    1 m minimum: full braking, -3 m/s^2); then free driving with exponent 10."""
+    from mapworld.metrics.pdm_closed import idm_references
+
+    scene = _scene()
+    refs = idm_references(scene, scene["ego_state"].double())  # (1, 15, 41, 3)
+    x = refs[0, 4, :, 0]  # centerline, target speed 1.0 x the 10 m/s limit
+    assert refs[0, 4, 0, 0].item() == pytest.approx(0.0, abs=1e-9)  # the ego's projection on the path
+    assert (x[1] - x[0]).item() == pytest.approx(1.0)  # x1 = x0 + 0.1 v0
+    assert (x[2] - x[1]).item() == pytest.approx(0.97)  # v1 = v0 - 0.1 * 3
+    # free driving: the lead is the path's end (199 m) with half the ego length behind it, at speed 0
+    s_star, s_alpha = 1.0 + 9.7 * 1.5 + 9.7 * 9.7 / (2 * math.sqrt(1.5 * 3.0)), 199.0 - 21.0 - 5.176 / 2
+    v2 = 9.7 + 0.1 * 1.5 * (1 - 0.97**10 - (s_star / s_alpha) ** 2)
+    assert (x[3] - x[2]).item() == pytest.approx(0.1 * v2, abs=1e-9)
+    assert torch.allclose(refs[0, 5:10, :, 1], torch.tensor(-1.0, dtype=torch.float64))  # the right parallel
+
+
 def test_modes_are_weighted_by_their_probabilities():
     scene = _scene()
     scene["drivable"][0, :, int((4.0 - G.y0) / G.res):] = False

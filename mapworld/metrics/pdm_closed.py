@@ -1,11 +1,31 @@
-"""PDM-Closed (NAVSIM's metric-cache planner), batched over scenes.
+"""PDM-Closed, the planner NAVSIM's metric cache runs for the EP normaliser, batched over scenes.
 
-IDM along the route centerline shifted by {0, -1, +1} m at {0.2, 0.4, 0.6, 0.8, 1.0} of the
-speed limit (headway 1.5 s, minimum gap 1.0 m, a_max 1.5 m/s^2, comfortable deceleration
-3.0 m/s^2), stopping for the nearest agent in its corridor and for red lights on the route.
-Each of the 15 candidates is simulated and scored with the version's own rule (v1: PDMS; v2:
-EPDMS without EC, as NAVSIM's scorer does), progress normalised among the candidates, and
-the best is kept: one plan per version.
+Follows navsim's ``PDMClosedPlanner`` as ``metric_cache_processor.py`` builds it, from what is
+observed at t = 0 only:
+
+* **observation** (``observation/pdm_observation.py`` ``update``, ``pdm_object_manager.py``): the
+  agents' boxes at t = 0; vehicles, pedestrians and bicycles (nuPlan's ``AGENT_TYPES``; the
+  nearest 50 / 25 / 10 to the ego centre) move at their t = 0 speed along their heading (turned by
+  pi when they move backwards), the other objects (the nearest 50) stay; the occupancy is sampled
+  every 0.2 s (``observation_sample_res=2``); the on-route connectors red at t = 0 are obstacles;
+* **proposals** (``proposal/pdm_generator.py``, ``proposal/batch_idm_policy.py``): the route
+  centerline and its parallels 1 m to the right and left, each with five IDM policies (target
+  speed {0.2, ..., 1.0} x the speed limit, minimum gap 1 m, headway 1.5 s, a_max 1.5 m/s^2,
+  decel_max 3 m/s^2, acceleration exponent 10, the acceleration clipped to [-decel_max, a_max],
+  explicit Euler at 0.1 s). The leading object is searched every second step (``leading_agent_
+  update_rate=2``; at odd steps the previous row is kept, at step 1 the zero row the generator
+  starts from) among the objects that meet the corridor ahead (the path over the fastest policy's
+  5 s, buffered by half the ego width) and whose centroid projects ahead of the ego; the nearest
+  by footprint distance, its speed projected on the ego heading (0 for static objects and red
+  lights). Poses lie on the path at the IDM progress (the t = 0 pose is the ego's projection);
+* **selection** (``abstract_pdm_closed_planner.py``): the 15 proposals are simulated from the ego
+  state and scored against that observation by the version's scorer without history (v1 PDMS;
+  v2 EPDMS without EC, ``_aggregate_pdm_scores``); the first best is kept.
+
+The kept proposal is then scored against the logged scene (``scene``), which is what the EP
+normaliser compares with. Red connectors are read from the route points on ``scene.light_id``
+cells (the scene carries no connector polygons): their footprint distance is the arclength from
+the ego's front to the first such point.
 """
 
 from __future__ import annotations
@@ -14,102 +34,228 @@ import math
 
 import torch
 
-from ..data.world.scenarios import EGO_FRONT, EGO_WIDTH
-from .areas import lookup
+from ..data.world.geometry import box_corners
+from ..data.world.scenarios import EGO_CENTER_SHIFT, EGO_FRONT, EGO_LENGTH, EGO_REAR, EGO_WIDTH
 from .pdms import sub_scores, v1_aggregate, v1_multiplier, v2_aggregate, v2_multiplier
 from .progress import project_signed
-from .simulation import simulate
+from .simulation import DT, NUM_STATES, simulate, wrap
 
 SPEED_FRACTIONS = (0.2, 0.4, 0.6, 0.8, 1.0)
-LATERAL_OFFSETS = (0.0, -1.0, 1.0)
-IDM = {"headway": 1.5, "min_gap": 1.0, "a_max": 1.5, "b": 3.0}
-EGO_HALF_WIDTH = EGO_WIDTH / 2
+LATERAL_OFFSETS = (0.0, -1.0, 1.0)  # the centerline first, then navsim's lateral_offsets=[-1.0, 1.0]
+IDM = {"min_gap": 1.0, "headway": 1.5, "a_max": 1.5, "decel_max": 3.0, "exponent": 10}
+AGENT_CAPS = {1: 50, 2: 25, 3: 10}  # vehicle, pedestrian, bicycle: PDMObjectManager's MAX_DYNAMIC_OBJECTS
+STATIC_CAP = 50
+OBSERVATION_RESOLUTION = 2  # steps per occupancy map
+LEAD_UPDATE = 2  # steps between leading-agent searches
+HORIZON_S = 5.0  # the planner's trajectory sampling (4 s proposals + 1 s), which sizes the corridor
+FAR = 1e6
 
 
-def idm_candidates(scene: dict, initial_state: torch.Tensor) -> torch.Tensor:
-    """PDM-Closed's 15 candidate plans (B, 15, 8, 3) at 2 Hz from the route and the agents."""
+def _nearest(mask: torch.Tensor, distance: torch.Tensor, cap: int) -> torch.Tensor:
+    """``mask`` (B, A) kept only for its ``cap`` smallest ``distance`` entries per row."""
+    d = torch.where(mask, distance, torch.full_like(distance, math.inf))
+    rank = d.argsort(1).argsort(1)
+    return mask & (rank < cap)
+
+
+def observed_agents(scene: dict, initial_state: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The t = 0 observation: boxes (B, A, 5), velocity (B, A, 2) along the track heading, ``dynamic``
+    and ``kept`` masks (B, A), after PDMObjectManager's per-type caps."""
+    boxes = scene["agent_boxes"].to(initial_state.dtype)
+    valid = scene["agent_valid"]
+    box0 = boxes[:, 0]
+    moved = (boxes[:, 1, :, :2] - box0[..., :2]) / DT * (valid[:, 0] & valid[:, 1])[..., None]
+    speed = torch.linalg.vector_norm(moved, dim=-1)
+    forward = wrap(box0[..., 2] - torch.atan2(moved[..., 1], moved[..., 0])).abs() < math.pi / 2
+    track = torch.where(forward, box0[..., 2], box0[..., 2] + math.pi)
+    velocity = speed[..., None] * torch.stack([torch.cos(track), torch.sin(track)], -1)
+    cls = scene["agent_class"]
+    present = valid[:, 0] & (cls > 0)
+    centre = torch.stack([initial_state[:, 0] + EGO_CENTER_SHIFT * torch.cos(initial_state[:, 2]),
+                          initial_state[:, 1] + EGO_CENTER_SHIFT * torch.sin(initial_state[:, 2])], -1)
+    distance = torch.linalg.vector_norm(box0[..., :2] - centre[:, None], dim=-1)
+    dynamic = torch.zeros_like(present)
+    for c, cap in AGENT_CAPS.items():
+        dynamic |= _nearest(present & (cls == c), distance, cap)
+    static = _nearest(present & ~torch.isin(cls, torch.tensor(tuple(AGENT_CAPS))), distance, STATIC_CAP)
+    return {"boxes": box0, "velocity": velocity, "dynamic": dynamic, "kept": dynamic | static}
+
+
+def boxes_at(obs: dict, steps: torch.Tensor) -> torch.Tensor:
+    """Observed boxes (B, len(steps), A, 5) at simulation steps ``steps`` (each on its 0.2 s map)."""
+    t = (torch.div(steps, OBSERVATION_RESOLUTION, rounding_mode="floor") * OBSERVATION_RESOLUTION).to(
+        obs["boxes"].dtype) * DT
+    shift = obs["velocity"][:, None] * t[None, :, None, None] * obs["dynamic"][:, None, :, None]
+    boxes = obs["boxes"][:, None].repeat(1, len(steps), 1, 1)
+    boxes[..., :2] = boxes[..., :2] + shift
+    return boxes
+
+
+def forecast_scene(scene: dict, obs: dict) -> dict:
+    """``scene`` as PDM-Closed's observation shows it: the t = 0 agents forecast at constant velocity,
+    the lights frozen at their t = 0 state."""
+    t = scene["agent_boxes"].shape[1]
+    kept = obs["kept"][:, None].expand(-1, t, -1)
+    lights = scene["light_red"]
+    return {**scene, "agent_boxes": boxes_at(obs, torch.arange(t)).to(scene["agent_boxes"].dtype),
+            "agent_valid": kept, "agent_moving": scene["agent_moving"][:, :1].expand(-1, t, -1) & kept,
+            "light_red": lights[:, :, :1].expand_as(lights)}
+
+
+def box_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Distance between convex quadrilaterals a, b (..., 4, 2) (corners in order); 0 where they overlap."""
+    def edges(c):
+        return c, torch.roll(c, -1, dims=-2) - c
+
+    def point_segment(p, start, d):  # p (..., 4, 2) to each segment (..., 4, 2): (..., 4, 4)
+        rel = p[..., :, None, :] - start[..., None, :, :]
+        u = ((rel * d[..., None, :, :]).sum(-1) / (d * d).sum(-1)[..., None, :].clamp(min=1e-12)).clamp(0, 1)
+        return torch.linalg.vector_norm(rel - u[..., None] * d[..., None, :, :], dim=-1)
+
+    (sa, da), (sb, db) = edges(a), edges(b)
+    apart = torch.zeros(torch.broadcast_shapes(a.shape[:-2], b.shape[:-2]), dtype=torch.bool, device=a.device)
+    for d in (da, db):  # separating axis test on every edge normal
+        normal = torch.stack([-d[..., 1], d[..., 0]], -1)  # (..., 4, 2)
+        pa = torch.einsum("...ij,...kj->...ki", a, normal)  # (..., 4 axes, 4 corners)
+        pb = torch.einsum("...ij,...kj->...ki", b, normal)
+        apart |= ((pa.max(-1).values < pb.min(-1).values) | (pb.max(-1).values < pa.min(-1).values)).any(-1)
+    gap = torch.minimum(point_segment(a, sb, db).flatten(-2).min(-1).values,
+                        point_segment(b, sa, da).flatten(-2).min(-1).values)
+    return torch.where(apart, gap, torch.zeros_like(gap))
+
+
+def _path(route: torch.Tensor, valid: torch.Tensor, offset: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The route's parallel at ``offset`` m (left positive): (B, P, 3) poses and their arclength (B, P)."""
+    head = route[..., 2]
+    line = route[..., :2] + offset * torch.stack([-torch.sin(head), torch.cos(head)], -1)
+    step = torch.linalg.vector_norm(torch.diff(line, dim=1), dim=-1) * (valid[:, 1:] & valid[:, :-1])
+    cum = torch.cat([torch.zeros_like(step[:, :1]), torch.cumsum(step, 1)], 1)
+    return torch.cat([line, head[..., None]], -1), cum
+
+
+def _on_path(path: torch.Tensor, cum: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """Poses (B, N, 3) at arclengths ``s`` (B, N) along a path, clamped to its ends."""
+    s = torch.minimum(s.clamp(min=0.0), cum[:, -1:])
+    idx = torch.searchsorted(cum.contiguous(), s.contiguous()).clamp(1, cum.shape[1] - 1)
+    c0, c1 = torch.gather(cum, 1, idx - 1), torch.gather(cum, 1, idx)
+    w = ((s - c0) / (c1 - c0).clamp(min=1e-9)).clamp(0, 1)[..., None]
+    p0 = torch.gather(path, 1, (idx - 1)[..., None].expand(-1, -1, 3))
+    p1 = torch.gather(path, 1, idx[..., None].expand(-1, -1, 3))
+    heading = p0[..., 2] + w[..., 0] * wrap(p1[..., 2] - p0[..., 2])
+    return torch.cat([p0[..., :2] + w * (p1[..., :2] - p0[..., :2]), wrap(heading)[..., None]], -1)
+
+
+def _footprint(poses: torch.Tensor) -> torch.Tensor:
+    x, y, h = poses[..., 0], poses[..., 1], poses[..., 2]
+    return box_corners(x, y, h, torch.full_like(x, EGO_LENGTH), torch.full_like(x, EGO_WIDTH), EGO_CENTER_SHIFT)
+
+
+def _red_connectors(scene: dict, path: torch.Tensor, cum: torch.Tensor, valid: torch.Tensor):
+    """Start, end and centre arclength (B, L) of each route connector red at t = 0 on this path (inf: none)."""
+    from .areas import lookup
+
+    light = lookup(scene["light_id"], path[..., :2], outside=0).long()  # (B, P)
+    red0 = scene["light_red"][:, :, 0]  # (B, L)
+    ids = torch.arange(1, red0.shape[1] + 1, device=light.device)
+    on = (light[:, None, :] == ids[None, :, None]) & red0[..., None] & valid[:, None, :]  # (B, L, P)
+    s = cum[:, None, :].expand_as(on)
+    start = torch.where(on, s, torch.full_like(s, math.inf)).min(-1).values
+    end = torch.where(on, s, torch.full_like(s, -math.inf)).max(-1).values
+    return start, end, (start + end) / 2
+
+
+def idm_references(scene: dict, initial_state: torch.Tensor) -> torch.Tensor:
+    """The 15 proposals' reference poses (B, 15, 41, 3) at 0.1 s from t = 0, centerline first."""
     route, valid = scene["route"].to(initial_state.dtype), scene["route_valid"]
     b = route.shape[0]
-    n = len(SPEED_FRACTIONS) * len(LATERAL_OFFSETS)
-    frac = torch.tensor([f for _ in LATERAL_OFFSETS for f in SPEED_FRACTIONS], dtype=route.dtype)
-    offs = torch.tensor([o for o in LATERAL_OFFSETS for _ in SPEED_FRACTIONS], dtype=route.dtype)
+    n_long = len(SPEED_FRACTIONS)
+    obs = observed_agents(scene, initial_state)
     limit = scene["speed_limit"].to(route.dtype).reshape(b, 1)
-    v0 = (limit * frac[None]).clamp(min=0.5)  # (B, 15)
-    s_ego, _ = project_signed(initial_state[:, None, :2], route, valid)
-    s = s_ego.repeat(1, n)  # rear axle along the centerline
-    v = initial_state[:, 3:4].repeat(1, n).clamp(min=0.0)
-    # red lights on the route: centerline points on a red connector cell
-    cum = torch.cat([torch.zeros(b, 1, dtype=route.dtype), torch.cumsum(
-        torch.linalg.vector_norm(torch.diff(route[..., :2], dim=1), dim=-1) * (valid[:, 1:] & valid[:, :-1]), 1)], 1)
-    light = lookup(scene["light_id"], route[..., :2], outside=0).long()  # (B, P)
-    cls_static = ~torch.isin(scene["agent_class"], torch.tensor((1, 2, 3)))
-    sqrt_ab = 2 * math.sqrt(IDM["a_max"] * IDM["b"])
-    samples = []
-    steps = 41
-    all_boxes = scene["agent_boxes"][:, :steps].to(route.dtype)  # (B, 41, A, 5)
-    n_agents = all_boxes.shape[2]
-    along_all, lateral_all = project_signed(all_boxes[..., :2].reshape(b, steps * n_agents, 2), route, valid)
-    along_all, lateral_all = along_all.reshape(b, steps, n_agents), lateral_all.reshape(b, steps, n_agents)
-    speed_all = torch.cat([torch.zeros_like(along_all[:, :1]), torch.diff(along_all, dim=1) / 0.1], 1)
-    for k in range(steps):
-        boxes = all_boxes[:, k]
-        along, lateral = along_all[:, k], lateral_all[:, k]  # (B, A)
-        speed_along = torch.where(cls_static, torch.zeros_like(along), speed_all[:, k].clamp(min=0.0))
-        half = boxes[..., 4] / 2 + EGO_HALF_WIDTH + 0.3
-        present = scene["agent_valid"][:, k]
-        in_corridor = present[:, None] & ((lateral[:, None] - offs[None, :, None]).abs() < half[:, None])  # (B,15,A)
-        gap = along[:, None] - boxes[..., 3][:, None] / 2 - (s[..., None] + EGO_FRONT)
-        ahead = in_corridor & (gap > -1.0)
-        gap = torch.where(ahead, gap, torch.full_like(gap, 1e6))
-        lead_gap, lead_idx = gap.min(-1)
-        lead_v = torch.gather(speed_along, 1, lead_idx)
-        red = (light > 0) & torch.gather(scene["light_red"][:, :, min(k, 50)], 1, (light - 1).clamp(min=0))
-        stop = torch.where(red, cum, torch.full_like(cum, 1e6))[:, None] - (s[..., None] + EGO_FRONT)
-        stop = torch.where(stop > -0.5, stop, torch.full_like(stop, 1e6)).min(-1).values
-        use_stop = stop < lead_gap
-        gap_k = torch.where(use_stop, stop, lead_gap).clamp(min=0.1)
-        dv = v - torch.where(use_stop, torch.zeros_like(lead_v), lead_v)
-        s_star = IDM["min_gap"] + (v * IDM["headway"] + v * dv / sqrt_ab).clamp(min=0.0)
-        a = IDM["a_max"] * (1 - (v / v0) ** 4 - torch.where(gap_k < 1e5, (s_star / gap_k) ** 2, torch.zeros_like(gap_k)))
-        if k % 5 == 0 and k > 0:
-            samples.append(s.clone())
-        v_new = (v + a.clamp(min=-IDM["b"] * 3) * 0.1).clamp(min=0.0)
-        s = s + 0.5 * (v + v_new) * 0.1
-        v = v_new
-    along = torch.stack(samples, -1)  # (B, 15, 8) rear axle along the centerline
-    # poses on the offset centerline
-    pts, head = route[..., :2], route[..., 2]
-    normal = torch.stack([-torch.sin(head), torch.cos(head)], -1)
+    target = limit * torch.tensor(SPEED_FRACTIONS, dtype=route.dtype)[None]  # (B, 5)
+    sqrt_ab = 2 * math.sqrt(IDM["a_max"] * IDM["decel_max"])
+    steps = torch.arange(NUM_STATES)
+    boxes_t = boxes_at(obs, steps)  # (B, 41, A, 5)
+    corners_t = box_corners(*(boxes_t[..., i] for i in range(5)))  # (B, 41, A, 4, 2)
+    ego_box0 = _footprint(initial_state[:, None, :3])[:, 0]  # (B, 4, 2)
+    collided = (box_distance(ego_box0[:, None], corners_t[:, 0]) <= 0) & obs["kept"]  # ignored from then on
+    speed0 = torch.linalg.vector_norm(obs["velocity"], dim=-1)
     out = []
-    for j in range(n):
-        line = pts + offs[j] * normal
-        idx = torch.searchsorted(cum.contiguous(), along[:, j].contiguous()).clamp(1, route.shape[1] - 1)
-        c0, c1 = torch.gather(cum, 1, idx - 1), torch.gather(cum, 1, idx)
-        w = ((along[:, j] - c0) / (c1 - c0).clamp(min=1e-9)).clamp(0, 1)
-        p0 = torch.gather(line, 1, (idx - 1)[..., None].expand(-1, -1, 2))
-        p1 = torch.gather(line, 1, idx[..., None].expand(-1, -1, 2))
-        h0, h1 = torch.gather(head, 1, idx - 1), torch.gather(head, 1, idx)
-        out.append(torch.cat([p0 + w[..., None] * (p1 - p0), (h0 + w * (h1 - h0))[..., None]], -1))
-    return torch.stack(out, 1)
+    for offset in LATERAL_OFFSETS:
+        path, cum = _path(route, valid, offset)
+        ego_s = project_signed(initial_state[:, None, :2], path, valid)[0][:, 0]  # (B,)
+        reach = ego_s + target[:, -1] * HORIZON_S
+        # the corridor test: corners and centre within half the ego width of the path ahead
+        a = boxes_t.shape[2]
+        probe = torch.cat([corners_t, boxes_t[..., None, :2]], -2)  # (B, 41, A, 5, 2)
+        along, lateral = project_signed(probe.reshape(b, -1, 2), path, valid)
+        along, lateral = along.reshape(b, NUM_STATES, a, 5), lateral.reshape(b, NUM_STATES, a, 5)
+        half = EGO_WIDTH / 2
+        within = (along >= ego_s[:, None, None, None] - half) & (along <= reach[:, None, None, None] + half)
+        near = ((lateral.abs() <= half) & within).any(-1)
+        straddle = ((lateral.min(-1).values < 0) & (lateral.max(-1).values > 0) & within.any(-1))
+        in_corridor = (near | straddle) & obs["kept"][:, None] & ~collided[:, None]  # (B, 41, A)
+        centroid_s = along[..., 4]  # (B, 41, A)
+        red_start, red_end, red_centre = _red_connectors(scene, path, cum, valid)
+        red_in = (red_start < reach[:, None] + half) & (red_end > ego_s[:, None] - half)
+        red_in &= ~((ego_s[:, None] - EGO_REAR >= red_start) & (ego_s[:, None] + EGO_FRONT <= red_end))  # ego inside
+        x = ego_s[:, None].repeat(1, n_long)  # (B, 5) progress
+        v = initial_state[:, 3:4].repeat(1, n_long)
+        lead = torch.zeros(b, n_long, 3, dtype=route.dtype)  # progress, velocity, rear length
+        poses = [_on_path(path, cum, x)]
+        for k in range(1, NUM_STATES):
+            if k % LEAD_UPDATE == 0:
+                ego_box = _footprint(_on_path(path, cum, x))  # (B, 5, 4, 2) at the previous state
+                ego_h = _on_path(path, cum, x)[..., 2]
+                ahead = in_corridor[:, k, None, :] & (centroid_s[:, k, None, :] > x[..., None])  # (B, 5, A)
+                gap = box_distance(ego_box[:, :, None], corners_t[:, k, None])  # (B, 5, A)
+                gap = torch.where(ahead, gap, torch.full_like(gap, math.inf))
+                red_gap = (red_start[:, None] - (x[..., None] + EGO_FRONT)).clamp(min=0.0)  # (B, 5, L)
+                red_ok = red_in[:, None] & (red_centre[:, None] > x[..., None])
+                red_gap = torch.where(red_ok, red_gap, torch.full_like(red_gap, math.inf))
+                obj_gap, obj = gap.min(-1)
+                light_gap = red_gap.min(-1).values
+                use_light = light_gap < obj_gap
+                nearest = torch.minimum(obj_gap, light_gap)
+                heading = torch.gather(boxes_t[:, k, :, 2], 1, obj)
+                speed = torch.gather(speed0, 1, obj) * torch.gather(obs["dynamic"], 1, obj)
+                projected = speed * torch.cos(wrap(heading - ego_h))
+                found = torch.isfinite(nearest)
+                lead = torch.stack([
+                    torch.where(found, x + torch.where(found, nearest, torch.zeros_like(nearest)), cum[:, -1:].expand_as(x)),
+                    torch.where(found & ~use_light, projected, torch.zeros_like(projected)),
+                    torch.where(found, torch.zeros_like(x), torch.full_like(x, EGO_LENGTH / 2))], -1)
+            s_star = IDM["min_gap"] + v * IDM["headway"] + v * (v - lead[..., 1]) / sqrt_ab
+            s_alpha = torch.clamp(lead[..., 0] - x - lead[..., 2], min=IDM["min_gap"])
+            accel = IDM["a_max"] * (1 - (v / target) ** IDM["exponent"] - (s_star / s_alpha) ** 2)
+            accel = accel.clamp(-IDM["decel_max"], IDM["a_max"])
+            x, v = x + DT * v, v + DT * accel
+            poses.append(_on_path(path, cum, x))
+        out.append(torch.stack(poses, 2))  # (B, 5, 41, 3)
+    return torch.cat(out, 1)
 
 
 def pdm_closed(scene: dict, initial_state: torch.Tensor) -> dict[str, dict]:
-    """PDM-Closed per version: ``{"v1": {"plan", "states", <sub-scores>}, "v2": {...}}``, plans (B, 8, 3)."""
+    """PDM-Closed per version: ``{"v1": {"plan", "states", <sub-scores>}, "v2": {...}}``; ``plan`` (B, 8, 3)
+    at 2 Hz, ``states`` (B, 41, 11) simulated, sub-scores against the logged ``scene``."""
     b = initial_state.shape[0]
-    cand = idm_candidates(scene, initial_state)  # (B, 15, 8, 3)
-    n = cand.shape[1]
-    states = simulate(cand.reshape(b * n, 8, 3), initial_state.repeat_interleave(n, 0))
-    history = scene.get("ego_past_states")
-    s = sub_scores(states, scene, None if history is None else history.double().repeat_interleave(n, 0))
-    s["states"] = states
+    refs = idm_references(scene, initial_state)  # (B, 15, 41, 3)
+    n = refs.shape[1]
+    flat = refs.reshape(b * n, NUM_STATES, 3)
+    states = simulate(flat[:, 1:], initial_state.repeat_interleave(n, 0), interval=DT, start_pose=flat[:, 0])
+    obs = observed_agents(scene, initial_state)
+    s = sub_scores(states, forecast_scene(scene, obs))  # navsim scores the proposals without history
     rows = torch.arange(b)
-    out = {}
+    picks = {}
     for version, aggregate, multiplier, key in (("v1", v1_aggregate, v1_multiplier, "pdms"),
                                                  ("v2", v2_aggregate, v2_multiplier, "epdms")):
         best = (s["progress"] * multiplier(s)).reshape(b, n).max(1).values.repeat_interleave(n)
-        score = aggregate(s, best)[key].reshape(b, n)
-        pick = score.argmax(1)
-        chosen = {k: v.reshape(b, n, *v.shape[1:])[rows, pick] for k, v in s.items()}
-        chosen["plan"] = cand[rows, pick]
+        picks[version] = aggregate(s, best)[key].reshape(b, n).argmax(1)  # the first best, as np.argmax
+    kept = torch.stack([states.reshape(b, n, *states.shape[1:])[rows, picks[v]] for v in ("v1", "v2")], 1)
+    gt = sub_scores(kept.flatten(0, 1), scene)  # two rows per scene, as repeat_interleave(2) lays them out
+    out = {}
+    for j, version in enumerate(("v1", "v2")):
+        chosen = {k: v.reshape(b, 2, *v.shape[1:])[:, j] for k, v in gt.items()}
+        chosen["states"] = kept[:, j]
+        chosen["plan"] = refs[rows, picks[version]][:, 5::5]  # t = 0.5 ... 4.0 s
         out[version] = chosen
     return out

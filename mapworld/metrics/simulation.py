@@ -190,10 +190,13 @@ def propagate(state: torch.Tensor, accel_cmd: torch.Tensor, steer_rate_cmd: torc
 
 
 def simulate(proposals: torch.Tensor, initial_state: torch.Tensor, tracker: LQRTracker | None = None,
-             interval: float = 0.5) -> torch.Tensor:
-    """Simulated states (B, 41, 11) of proposals (B, N, 3) from initial states (B, 11) in the same frame."""
+             interval: float = 0.5, start_pose: torch.Tensor | None = None) -> torch.Tensor:
+    """Simulated states (B, 41, 11) of proposals (B, N, 3) from initial states (B, 11) in the same frame.
+
+    The reference starts at the initial pose (navsim's ``transform_trajectory`` prepends the ego
+    state), or at ``start_pose`` (B, 3) for a trajectory that holds its own t = 0 pose (PDM-Closed's)."""
     tracker = tracker or LQRTracker()
-    reference = interpolate_proposals(proposals, initial_state[:, :3], interval)
+    reference = interpolate_proposals(proposals, initial_state[:, :3] if start_pose is None else start_pose, interval)
     velocity, curvature = fit_velocity_curvature(reference, tracker.dt)
     states = [initial_state]
     for k in range(1, NUM_STATES):
