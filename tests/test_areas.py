@@ -67,6 +67,19 @@ def test_logged_plan_complies_and_leaving_the_road_does_not():
     assert drivable_area_compliance(ego_areas(off, scene)).item() == 0.0
 
 
+def test_oncoming_is_everything_outside_the_route_roadblocks_lanes():
+    """navsim ``pdm_scorer._calculate_ego_area``: oncoming = the centre in no lane or lane connector of
+    the route's roadblocks, so the shoulder and the lane beside the route's, if it belongs to another
+    road, count; every lane of the route's own road does not."""
+    s = _find("cruise", lambda s: _straight_road(s) and len(_lateral_where(s, "drivable")) > 40)
+    on_route_lane = _lateral_where(s, "oncoming", value=False)
+    assert on_route_lane and min(abs(y) for y in on_route_lane) < 0.5  # the ego's lane is on the route
+    drivable = set(_lateral_where(s, "drivable"))
+    assert set(on_route_lane) <= drivable  # route lanes are drivable ...
+    assert _lateral_where(s, "oncoming")  # ... and the rest of the corridor counts as oncoming
+    assert not set(_lateral_where(s, "drivable", value=False)) - set(_lateral_where(s, "oncoming"))  # off road too
+
+
 def test_driving_in_the_oncoming_lane_breaks_ddc():
     s = _find("cruise", lambda s: _straight_road(s) and len(_lateral_where(s, "oncoming")) > 4)
     scene = _batch(s)

@@ -376,7 +376,7 @@ def test_exported_world_reads_back_as_the_world_produced_it():
     assert a["targets.future_bev_semantic"]["mean"] < 5e-4
     assert a["targets.future_frame_bev_semantic"]["mean"] < 5e-4  # drawn from the future frame's pose and boxes
     assert a["scene.expert_future_m"]["max"] < 0.25 and a["scene.ego_past_m"]["max"] < 0.25
-    assert a["scene.oncoming_not_covered"]["max"] < 0.01  # the world's oncoming lanes lie off the route
+    assert a["scene.oncoming"]["mean"] < 2.5e-4  # both: outside the route roadblocks' lanes and connectors
     sensors = round_trip(8, profile="tiny", sensors=True)["agreement"]
     assert sensors["features.lidar"]["max"] == 0.0  # the same points, binned the same way
     assert sensors["features.camera"]["max"] < 0.005  # scaled to 1920 x 1080 and back, JPEG quality 95

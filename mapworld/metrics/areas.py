@@ -7,7 +7,7 @@ off-road). Following NAVSIM's ``pdm_scorer`` (reference notes, section 3.2):
 * non-drivable: fewer than four corners on drivable cells;
 * multiple lanes: the corners touch two or more lane ids (the raster holds one id per cell,
   so "no single lane holds all four corners" is implied); junction cells carry no lane id;
-* oncoming: the centre is on a lane that runs against the route (``scene.oncoming``);
+* oncoming: the centre is in no lane or connector of the route's roadblocks (``scene.oncoming``);
 * red light: a corner, the centre or an edge midpoint is on a cell of a route connector whose
   light is red at that step.
 

@@ -42,8 +42,7 @@ def compare(world: dict, navsim: dict) -> dict[str, float]:
     for key in ("drivable", "intersection"):
         out[f"scene.{key}"] = float(np.mean(ws[key] != ns[key]))
     out["scene.lane_id"] = _partition_mismatch(ws["lane_id"], ns["lane_id"])
-    # the world's oncoming lanes lie off the route, so the reader's "outside the route lanes" holds them
-    out["scene.oncoming_not_covered"] = float(np.mean(ws["oncoming"] & ~ns["oncoming"]))
+    out["scene.oncoming"] = float(np.mean(ws["oncoming"] != ns["oncoming"]))
     frames = range(0, ws["light_red"].shape[1], 5)
     out["scene.red_light_at_frames"] = float(np.mean(_red_cells(ws, frames) != _red_cells(ns, frames)))
     both = ws["route_valid"] & ns["route_valid"]

@@ -297,13 +297,15 @@ class EmbeddedWorld:
         lane_id = np.zeros((g.height, g.width), np.int16)
         for poly, lane in zip(geo.rings.select(pix, "lanes"), geo.lanes, strict=True):
             raster.fill(lane_id, [poly], lane + 1)
-        # oncoming: lanes running against the route on the roads the route uses
+        # oncoming: NAVSIM's "centre in no lane or connector of the route's roadblocks"
+        # (pdm_scorer._calculate_ego_area); a roadblock is one road (direction) of the world
         path = plan.scene.vehicles[0].path
         route_roads = {m.lanes[lane].road for leg in path.legs for lane in leg}
-        opposite = {m.opposite_road[r] for r in route_roads if r in m.opposite_road} - route_roads
-        oncoming = np.zeros_like(drivable)
-        raster.fill(oncoming, geo.rings.select(
-            pix, "lanes", [i for i, lane in enumerate(geo.lanes) if m.lanes[lane].road in opposite]), 1)
+        on_route = np.zeros_like(drivable)
+        raster.fill_each(on_route, geo.rings.select(
+            pix, "lanes_and_connectors", [i for i, lane in enumerate(geo.lanes_and_connectors)
+                                          if m.lanes[lane].road in route_roads]), 1)
+        oncoming = 1 - on_route
         # traffic lights on the route's connectors (NAVSIM scores only on-route red lights)
         light_id = np.zeros_like(drivable)
         route_conn_roads = {m.lanes[lane].road for leg in path.legs for lane in leg if m.lanes[lane].is_connector}
@@ -429,6 +431,7 @@ class MapGeometry:
     rings: raster.RingSet
     lanes: list[int]  # lane ids of the "lanes" rings
     lit_connectors: list[int]  # connector ids of the "lit_connectors" rings
+    lanes_and_connectors: list[int]  # lane ids of the "lanes_and_connectors" rings
 
 
 def _map_rings(m) -> MapGeometry:
@@ -445,8 +448,9 @@ def _map_rings(m) -> MapGeometry:
         "intersections": raster.polygon_rings(m.intersections),
         "lanes": [raster.polygon_rings([m.lane_polygons[i]])[0] for i in lanes],
         "lit_connectors": [raster.polygon_rings([m.lane_polygons[i]])[0] for i in lit],
+        "lanes_and_connectors": [raster.polygon_rings([p])[0] for p in m.lane_polygons],
     })
-    m.derived["rings"] = MapGeometry(rings, lanes, lit)
+    m.derived["rings"] = MapGeometry(rings, lanes, lit, list(range(len(m.lanes))))
     return m.derived["rings"]
 
 
