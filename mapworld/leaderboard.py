@@ -407,13 +407,29 @@ def _describe(plan: Plan, entry: Entry, ckpt: str | None, runs: int = 10) -> dic
             "params_m": round(sum(p.numel() for p in model.parameters()) / 1e6, 2)}
 
 
+def outdated_scorer(entry: str, summaries: list[dict]) -> str | None:
+    """Why an entry's runs cannot be compared with runs of the current metric suite (their summaries'
+    ``scorer_version``; none written: 1), or None. Runs of one entry scored by different versions
+    are refused: their mean would mix rules."""
+    from .metrics.scorer import SCORER_VERSION
+
+    scored_by = sorted({s.get("scorer_version", 1) for s in summaries})
+    if len(scored_by) > 1:
+        raise LeaderboardError(f"entry {entry}: its runs were scored by scorer versions {scored_by}; rerun the "
+                               f"older ones (the suite is at {SCORER_VERSION})")
+    if scored_by != [SCORER_VERSION]:
+        return (f"scored by scorer version {scored_by[0]}; the metric suite is at {SCORER_VERSION} "
+                "(rerun to compare with current runs)")
+    return None
+
+
 def collect(plan: Plan, records: list[dict], identity: str, wall_s: float) -> dict:
     """Aggregate the runs' per-scene scores into the results folder (module docstring)."""
     rng = np.random.default_rng(0)
     by_entry: dict[str, list[dict]] = {}
     for r in records:
         by_entry.setdefault(r["entry"], []).append(r)
-    rows, scene_means, failed = [], {}, []
+    rows, scene_means, failed, outdated = [], {}, [], {}
     for entry in plan.entries:
         done = [r for r in by_entry.get(entry.name, []) if r["status"] == "done"]
         failed += [r for r in by_entry.get(entry.name, []) if r["status"] == "failed"]
@@ -423,6 +439,9 @@ def collect(plan: Plan, records: list[dict], identity: str, wall_s: float) -> di
             continue
         per_seed = [_read_scenes(r["per_scene"]) for r in done]
         summaries = [json.loads(Path(r["summary"]).read_text()) for r in done]
+        note = outdated_scorer(entry.name, summaries)
+        if note:
+            outdated[entry.name] = note
         tokens = sorted(set.intersection(*(set(s) for s in per_seed)))
         row = {"entry": entry.name, "tables": list(entry.tables), "seeds": len(done), "status": "done", "scenes": len(tokens),
                "fit_s": round(float(np.mean([r["fit_s"] for r in done if "fit_s" in r])), 1)
@@ -468,7 +487,7 @@ def collect(plan: Plan, records: list[dict], identity: str, wall_s: float) -> di
               "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
               "wall_s": round(wall_s, 1), "runs_wall_s": round(sum(r.get("wall_s", 0) for r in records), 1),
               "reference": ref, "rows": rows, "paired_vs_reference": comparisons, "per_scenario_pdms": scenario,
-              "superseded": superseded_entries(plan.results),
+              "superseded": {**outdated, **superseded_entries(plan.results)},
               "failed": [{"entry": r["entry"], "seed": r["seed"], "reason": r.get("reason"), "log": r.get("log")}
                          for r in failed]}
     _write_json(plan.results / "leaderboard.json", result)

@@ -212,3 +212,13 @@ def test_config_hash_reads_content_and_old_records_move_to_it(tmp_path, monkeypa
     moved = json.loads((run / "record.json").read_text())
     assert moved["config_hash"] == files_hash(["a.yaml"]) and moved["config_hash_bytes"] == record["config_hash"]
     assert json.loads((other / "record.json").read_text())["config_hash"] == "0123456789abcdef"  # unproven: kept
+
+
+def test_records_of_an_older_scorer_are_marked_and_mixed_versions_refused():
+    from mapworld.leaderboard import outdated_scorer
+    from mapworld.metrics.scorer import SCORER_VERSION
+
+    assert outdated_scorer("tf", [{"scorer_version": SCORER_VERSION}] * 2) is None
+    assert f"scored by scorer version 1; the metric suite is at {SCORER_VERSION}" in outdated_scorer("tf", [{}])
+    with pytest.raises(LeaderboardError, match=r"entry tf: its runs were scored by scorer versions \[1, 2\]"):
+        outdated_scorer("tf", [{}, {"scorer_version": 2}])

@@ -17,7 +17,7 @@ from mapworld.data.contract import collate, to_torch
 from mapworld.data.world import EmbeddedWorld, WorldConfig
 from mapworld.metrics.pdms import V1_KEYS, V2_KEYS, v1_aggregate, v2_aggregate
 from mapworld.metrics.score import constant_velocity, reference_plan
-from mapworld.metrics.scorer import DrivingScore, score_plans
+from mapworld.metrics.scorer import SCORER_VERSION, DrivingScore, score_plans
 
 N = 8
 
@@ -70,6 +70,7 @@ def test_per_scene_csv_and_summary(batch, tmp_path):
     assert list(rows[0]) == ["token", "scenario_type", *V1_KEYS, *V2_KEYS, "reason"]
     summary = json.load(open(json_path))
     assert summary["scenes"] == N and summary["planner"] == "human"
+    assert summary["scorer_version"] == SCORER_VERSION  # tables refuse to mix records of other versions
     assert summary["pdms"] == pytest.approx(np.mean([float(r["pdms"]) for r in rows]), abs=1e-5)
     assert sorted(os.listdir(tmp_path / "run")) == ["per_scene.csv", "summary.json"]  # no temporary left
 

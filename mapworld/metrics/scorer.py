@@ -38,6 +38,10 @@ from .pdms import (
 from .simulation import simulate
 
 NUM_POSES = 8
+# bump when a rule changes scores; summaries and leaderboard records carry it. 2: agreement with the
+# official devkit (issue 23): PDM-Closed from the t = 0 observation, the devkit's initial state, EC only
+# where the earlier frame is scored, NAVSIM's oncoming area
+SCORER_VERSION = 2
 MAX_SCORED_MODES = 6
 SCORE_KEYS = V1_KEYS + V2_KEYS
 PDMS_FIELDS = ("drivable", "lane_id", "intersection", "oncoming", "light_id", "light_red", "route", "route_valid",
@@ -328,7 +332,8 @@ class DrivingScore(Metric):
 
 
 def write_results(rows: list[dict], summary: dict, directory: str | Path) -> tuple[Path, Path]:
-    """Write per-scene rows as CSV and the summary as JSON; neither file is ever half-written."""
+    """Write per-scene rows as CSV and the summary (with :data:`SCORER_VERSION`) as JSON; neither file is
+    ever half-written."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     csv_path, json_path = directory / "per_scene.csv", directory / "summary.json"
@@ -340,7 +345,7 @@ def write_results(rows: list[dict], summary: dict, directory: str | Path) -> tup
         for r in rows:
             w.writerow({k: (round(v, 6) if isinstance(v, float) and not math.isnan(v) else
                             ("" if isinstance(v, float) else v)) for k, v in r.items()})
-    write_json(json_path, _finite(summary), indent=2, sort_keys=True)
+    write_json(json_path, _finite({**summary, "scorer_version": SCORER_VERSION}), indent=2, sort_keys=True)
     return csv_path, json_path
 
 
