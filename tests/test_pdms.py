@@ -156,6 +156,21 @@ def test_pdm_closed_follows_the_route_and_stops_for_a_stopped_car():
     assert rammer["v1_nc"].item() == 0.0 and rammer["pdms"].item() == 0.0
 
 
+def test_tlc_intersects_the_footprint_not_a_few_of_its_points():
+    """navsim ``_calculate_traffic_light_compliance``: the footprint polygon meets the red connector.
+    A red strip under the middle of the ego's left side touches no corner, edge midpoint or centre."""
+    from mapworld.metrics.areas import ego_areas, traffic_light_compliance
+
+    scene = _scene()
+    rows = slice(int((2.5 - G.x0) / G.res), int((3.5 - G.x0) / G.res))  # x 2.5 .. 3.5 m: behind the front
+    scene["light_id"][0, rows, int((1.0 - G.y0) / G.res):int((1.3 - G.y0) / G.res)] = 1  # the left side at 1.15 m
+    scene["light_red"][0, 0] = True
+    standing = torch.zeros(1, 41, 11, dtype=torch.float64)
+    assert traffic_light_compliance(ego_areas(standing, scene)).item() == 0.0
+    standing[0, :, 1] = -0.5  # 0.5 m to the right: the side is 0.35 m clear of the strip
+    assert traffic_light_compliance(ego_areas(standing, scene)).item() == 1.0
+
+
 def test_pdm_closed_plans_from_the_t0_observation():
     """navsim's PDM-Closed sees the scene at t = 0 only (``PDMObservation.update``): a light red at
     t = 0 stays red for it even if it turns green after 1 s, and a lead car is forecast at its t = 0

@@ -8,8 +8,8 @@ off-road). Following NAVSIM's ``pdm_scorer`` (reference notes, section 3.2):
 * multiple lanes: the corners touch two or more lane ids (the raster holds one id per cell,
   so "no single lane holds all four corners" is implied); junction cells carry no lane id;
 * oncoming: the centre is in no lane or connector of the route's roadblocks (``scene.oncoming``);
-* red light: a corner, the centre or an edge midpoint is on a cell of a route connector whose
-  light is red at that step.
+* red light: the footprint's outline (points at most a cell apart) or its centre is on a cell of
+  a route connector whose light is red at that step (NAVSIM intersects the footprint polygon).
 
 DAC = 0 if non-drivable at any step, else 1. TLC (v2) = 0 if on a red light at any step.
 DDC: the centre's per-step displacement while oncoming (v2: not counted inside junctions),
@@ -19,6 +19,7 @@ its maximum m over t gives 1 if m < 2 m, 0.5 if m < 6 m, else 0.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -29,6 +30,7 @@ from ..data.world.scenarios import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
 from .simulation import HEADING, X, Y
 
 RASTER_KEYS = ("drivable", "lane_id", "intersection", "oncoming", "light_id")  # shared by expanded rows
+PROBE_SPACING = 0.25  # m, the scene rasters' cell
 DDC_WINDOW = 10  # steps (1 s at 10 Hz)
 DDC_COMPLIANT, DDC_TOLERATED = 2.0, 6.0  # m
 
@@ -51,6 +53,20 @@ def ego_points(states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     corners = box_corners(x, y, h, torch.full_like(x, EGO_LENGTH), torch.full_like(x, EGO_WIDTH), EGO_CENTER_SHIFT)
     centre = torch.stack([x + EGO_CENTER_SHIFT * torch.cos(h), y + EGO_CENTER_SHIFT * torch.sin(h)], -1)
     return corners, centre
+
+
+def footprint_probe(corners: torch.Tensor, centre: torch.Tensor, spacing: float = PROBE_SPACING) -> torch.Tensor:
+    """Points (B, T, K, 2) on the footprint's outline, at most ``spacing`` apart, and its centre.
+
+    navsim's TLC intersects the footprint polygon with the red connectors (``pdm_scorer.
+    _calculate_traffic_light_compliance``): a connector meets the footprint where it crosses the
+    outline or holds the footprint, so on a raster of ``spacing`` cells the outline and the centre
+    find every such connector."""
+    nxt = torch.roll(corners, -1, dims=-2)
+    n = [math.ceil(length / spacing) for length in (EGO_LENGTH, EGO_WIDTH, EGO_LENGTH, EGO_WIDTH)]  # FL-RL first
+    points = [corners[..., i:i + 1, :] + torch.linspace(0, 1, k + 1, dtype=corners.dtype)[:-1, None]
+              * (nxt - corners)[..., i:i + 1, :] for i, k in enumerate(n)]
+    return torch.cat([*points, centre[..., None, :]], dim=-2)
 
 
 def lookup(raster: torch.Tensor, points: torch.Tensor, outside=0) -> torch.Tensor:
@@ -84,12 +100,11 @@ def ego_areas(states: torch.Tensor, scene: dict) -> EgoAreas:
         for j in range(i):
             new &= lanes[..., i] != lanes[..., j]
         distinct += new.long()
-    edges = (corners + torch.roll(corners, -1, dims=-2)) / 2
-    probe = torch.cat([corners, edges, centre[..., None, :]], dim=-2)  # (B, T, 9, 2)
-    light = lookup(scene["light_id"], probe, outside=0).long()  # (B, T, 9)
+    probe = footprint_probe(corners, centre)
+    light = lookup(scene["light_id"], probe, outside=0).long()  # (B, T, K)
     t = states.shape[1]
     red_table = scene["light_red"][:, :, :t]  # (B, L, T)
-    red_at = torch.gather(red_table.transpose(1, 2), 2, (light - 1).clamp(min=0))  # (B, T, 9)
+    red_at = torch.gather(red_table.transpose(1, 2), 2, (light - 1).clamp(min=0))  # (B, T, K)
     return EgoAreas(
         non_drivable=~drivable.all(-1),
         multiple_lanes=distinct >= 2,
