@@ -122,7 +122,7 @@ def bev_map_layers(nuplan_map: maps.NuPlanMap, pose: np.ndarray, profile: Sensor
     polygons, walkways, centerline = the baseline paths of the LANEs and LANE_CONNECTORs found
     (2 px at 0.25 m). Objects are those of the +-32 m axis-aligned square (``get_proximal_map_objects``)."""
     grid = raster.bev_grid(profile)
-    canvas = np.zeros((profile.bev_height, profile.bev_width), np.uint8)
+    canvas = grid.canvas()
     x, y = float(pose[0]), float(pose[1])
     lanes, inter, walk = (nuplan_map.layer(n) for n in (maps.LANE, maps.INTERSECTION, maps.WALKWAYS))
     road = list(lanes.geometry[lanes.proximal(x, y, BEV_RADIUS)]) + list(inter.geometry[inter.proximal(x, y, BEV_RADIUS)])
@@ -131,7 +131,7 @@ def bev_map_layers(nuplan_map: maps.NuPlanMap, pose: np.ndarray, profile: Sensor
     lines = [shapely.get_coordinates(g) for g in baseline_paths_near(nuplan_map, x, y, BEV_RADIUS)]
     thickness = max(int(round(0.5 / profile.bev_resolution)), 1)
     raster.polylines(canvas, [grid.pixels(to_local(line, pose)) for line in lines], 3, thickness)
-    return canvas
+    return grid.raster(canvas)
 
 
 def baseline_paths_near(nuplan_map: maps.NuPlanMap, x: float, y: float, radius: float) -> list:
@@ -153,12 +153,12 @@ def bev_semantic(map_layers: np.ndarray, frame: dict, profile: SensorProfile, or
 
     Boxes are in ``frame``'s ego frame; with ``origin_frame`` they are moved into that frame's
     (the future BEV targets keep the current frame)."""
-    canvas = map_layers.copy()
     grid = raster.bev_grid(profile)
+    canvas = grid.canvas_of(map_layers)
     boxes, names = annotation_boxes(frame)
     if origin_frame is not None and len(boxes):
         world = boxes_to_global(boxes, global_pose(frame))
         boxes = np.concatenate([poses_to_local(world[:, :3], global_pose(origin_frame)), boxes[:, 3:]], 1)
     for label, classes in BOX_CLASSES:
         raster.fill_boxes(canvas, grid, boxes[np.isin(names, classes)], label)
-    return canvas.astype(np.int64)
+    return grid.raster(canvas).astype(np.int64)

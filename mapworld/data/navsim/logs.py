@@ -187,9 +187,16 @@ def scene_windows(frames: list[dict], num_history: int = NUM_HISTORY_FRAMES, num
 
 
 def quaternion_yaw(q) -> float:
-    """Yaw of a quaternion [w, x, y, z] (pyquaternion ``yaw_pitch_roll[0]``, as navsim uses)."""
-    w, x, y, z = (float(v) for v in q)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    """Yaw of a quaternion [w, x, y, z] as navsim reads it, ``pyquaternion.Quaternion(*q).yaw_pitch_roll[0]``,
+    to the last bit: normalised first where the squared norm is off 1 by 1e-14 or more, then
+    ``atan2(2 (w z - x y), 1 - 2 (y^2 + z^2))`` (targets truncated to pixels depend on the last bit)."""
+    v = np.asarray(q, np.float64)
+    if not abs(1.0 - np.dot(v, v)) < 1e-14:
+        n = math.sqrt(np.dot(v, v))
+        if n > 0:
+            v = v / n
+    w, x, y, z = v
+    return float(np.arctan2(2 * (w * z - x * y), 1 - 2 * (y**2 + z**2)))
 
 
 def global_pose(frame: dict) -> np.ndarray:

@@ -264,24 +264,24 @@ class EmbeddedWorld:
     def bev_map_layers(self, plan: Plan, origin: np.ndarray) -> np.ndarray:
         """Classes 1-3 of NAVSIM's BEV map (road, walkways, centerline): the static part."""
         grid, p = self._bev_grid(), self.profile
-        canvas = np.zeros((p.bev_height, p.bev_width), np.uint8)
+        canvas = grid.canvas()
         geo = self._geometry(plan.scene.roadmap)
         pix = geo.rings.pixels(grid, origin)
-        raster.fill(canvas, geo.rings.select(pix, "road"), 1)
-        raster.fill(canvas, geo.rings.select(pix, "walkways"), 2)
+        raster.fill_each(canvas, geo.rings.select(pix, "road"), 1)  # each map object, as NAVSIM's masks
+        raster.fill_each(canvas, geo.rings.select(pix, "walkways"), 2)
         thickness = max(int(round(0.5 / p.bev_resolution)), 1)  # 2 px at 0.25 m, as NAVSIM
         raster.polylines(canvas, geo.rings.select(pix, "centerlines"), 3, thickness)
-        return canvas
+        return grid.raster(canvas)
 
     def bev_semantic(self, map_layers: np.ndarray, agents: Agents, k: int, origin: np.ndarray) -> np.ndarray:
         """NAVSIM's 7-class BEV map at step ``k``, painted in class order (later classes overwrite)."""
-        canvas = map_layers.copy()
         grid = self._bev_grid()
+        canvas = grid.canvas_of(map_layers)
         boxes = _local_boxes(agents, k, origin)
         for label, classes in ((4, range(4, len(AGENT_CLASSES))), (5, (1,)), (6, (2,))):
             sel = np.isin(agents.cls, list(classes)) & agents.valid[k]
             raster.fill_boxes(canvas, grid, boxes[sel], label)
-        return canvas.astype(np.int64)
+        return grid.raster(canvas).astype(np.int64)
 
     def scene_context(self, plan: Plan, sim: Simulator, roll: Rollout, agents: Agents, ego: np.ndarray,
                       origin: np.ndarray) -> dict:

@@ -1,8 +1,18 @@
 """Rasters in the ego frame with OpenCV: NAVSIM's BEV semantic map and the scoring-context layers.
 
-Convention (NAVSIM TransFuser, ``bev_semantic_map``): row index grows with x (forward),
-column index with y (left), cell (i, j) covers x in [x0 + i r, x0 + (i + 1) r) and
-y in [y0 + j r, y0 + (j + 1) r).
+Layout (NAVSIM TransFuser, ``bev_semantic_map``): row index grows with x (forward), column index
+with y (left), cell (i, j) covers x in [x0 + i r, x0 + (i + 1) r) and y in [y0 + j r, y0 + (j + 1) r).
+
+One painting convention per grid, the one its consumer reads:
+
+* ``Grid(truncate=True)``, the BEV targets: NAVSIM's own (``transfuser_features._coords_to_pixel``
+  and its masks): index coordinates ``(x - x0) / r`` truncated to integers (``astype(np.int32)``),
+  polygons and lines painted by OpenCV in NAVSIM's orientation (rows = y, then transposed), so our
+  targets equal navsim's ``TransfuserTargetBuilder`` pixel for pixel;
+* ``Grid()``, the scoring rasters (and the camera textures): vertices placed relative to the cell
+  centres (index coordinate - 0.5, quarter pixels), so a cell is set where its centre is covered, up
+  to OpenCV's outline pixels (half a cell). A floor lookup of a point then errs only within
+  0.125 + 0.177 m (half a cell plus half its diagonal) of an edge; NAVSIM tests the polygons exactly.
 """
 
 from __future__ import annotations
@@ -30,19 +40,36 @@ class Grid:
     height: int
     width: int
     res: float
+    truncate: bool = False  # NAVSIM's TransFuser convention (module docstring)
+
+    def canvas(self, dtype=np.uint8) -> np.ndarray:
+        """An empty canvas for :meth:`pixels` points; :meth:`raster` turns it into the (H, W) raster."""
+        return np.zeros((self.width, self.height) if self.truncate else (self.height, self.width), dtype)
+
+    def raster(self, canvas: np.ndarray) -> np.ndarray:
+        """The (H, W) raster of a canvas painted with :meth:`pixels` points."""
+        return np.ascontiguousarray(canvas.T) if self.truncate else canvas
+
+    def canvas_of(self, raster: np.ndarray) -> np.ndarray:
+        """A copy of an (H, W) raster to paint more on (the inverse of :meth:`raster`)."""
+        return np.ascontiguousarray(raster.T) if self.truncate else raster.copy()
 
     def pixels(self, local_xy: np.ndarray) -> np.ndarray:
-        """cv2 points (col, row) with _SHIFT fractional bits for ego-frame points (..., 2)."""
-        col = (local_xy[..., 1] - self.y0) / self.res
+        """cv2 points with _SHIFT fractional bits on this grid's :meth:`canvas` for ego-frame points (..., 2)."""
         row = (local_xy[..., 0] - self.x0) / self.res
-        pts = np.stack([col, row], axis=-1) * (1 << _SHIFT)
-        return np.clip(pts, -(2**28), 2**28).astype(np.int32)
+        col = (local_xy[..., 1] - self.y0) / self.res
+        if self.truncate:  # NAVSIM paints (x index, y index) into a (W, H) mask, then transposes
+            pts = np.stack([np.trunc(row), np.trunc(col)], axis=-1)
+        else:
+            pts = np.stack([col, row], axis=-1) - 0.5
+        return np.clip(np.round(pts * (1 << _SHIFT)), -(2**28), 2**28).astype(np.int32)
 
 
 def bev_grid(profile) -> Grid:
     """The BEV semantic target's grid of a sensor profile (forward half, ego at row 0, column W / 2)."""
     x0, _, y0, _ = profile.bev_extent
-    return Grid(x0=x0, y0=y0, height=profile.bev_height, width=profile.bev_width, res=profile.bev_resolution)
+    return Grid(x0=x0, y0=y0, height=profile.bev_height, width=profile.bev_width, res=profile.bev_resolution,
+                truncate=True)
 
 
 def polygon_rings(polys) -> list[np.ndarray]:
@@ -91,12 +118,28 @@ def fill_each(canvas: np.ndarray, polys: list[np.ndarray], value) -> None:
         cv2.fillPoly(canvas, [poly], value, lineType=cv2.LINE_8, shift=_SHIFT)
 
 
+def nuplan_box_corners(boxes: np.ndarray) -> np.ndarray:
+    """Corners (N, 4, 2) FL, RL, RR, FR of boxes (N, 5) = x, y, heading, length, width computed as nuPlan's
+    ``OrientedBox.all_corners`` does (``translate_longitudinally_and_laterally``: the lateral offset along
+    heading + pi / 2), to the last bit: NAVSIM truncates them to pixels."""
+    x, y, h = boxes[:, 0:1], boxes[:, 1:2], boxes[:, 2:3]
+    lon = np.array([1.0, -1.0, -1.0, 1.0]) * boxes[:, 3:4] / 2
+    lat = np.array([1.0, 1.0, -1.0, -1.0]) * boxes[:, 4:5] / 2
+    half_pi = np.pi / 2.0
+    return np.stack([x + (lat * np.cos(h + half_pi) + lon * np.cos(h)),
+                     y + (lat * np.sin(h + half_pi) + lon * np.sin(h))], -1)
+
+
 def fill_boxes(canvas: np.ndarray, grid: Grid, boxes_local: np.ndarray, value) -> None:
-    """Boxes (N, 5) = x, y, heading, length, width already in the ego frame."""
+    """Boxes (N, 5) = x, y, heading, length, width already in the ego frame (corners as nuPlan's on
+    NAVSIM's grids)."""
     if len(boxes_local) == 0:
         return
-    c = box_corners(boxes_local[:, 0], boxes_local[:, 1], boxes_local[:, 2], boxes_local[:, 3], boxes_local[:, 4])
-    cv2.fillPoly(canvas, list(grid.pixels(c)), value, lineType=cv2.LINE_8, shift=_SHIFT)
+    if grid.truncate:
+        c = nuplan_box_corners(np.asarray(boxes_local, np.float64))
+    else:
+        c = box_corners(boxes_local[:, 0], boxes_local[:, 1], boxes_local[:, 2], boxes_local[:, 3], boxes_local[:, 4])
+    fill_each(canvas, list(grid.pixels(c)), value)  # overlapping boxes must not cancel (even-odd)
 
 
 def polylines(canvas: np.ndarray, lines: list[np.ndarray], value, thickness: int) -> None:
