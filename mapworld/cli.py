@@ -63,12 +63,21 @@ def _bench(args: argparse.Namespace) -> None:
     elif args.what == "navsim-official":
         from .data.navsim.devkit import cross_check
 
-        needed = [f"--{n.replace('_', '-')}" for n in ("root", "python", "navsim_v1", "navsim_v2", "nuplan")
-                  if not getattr(args, n)]
+        names = ("root", "python", "navsim_v2", "nuplan") if args.targets else (
+            "root", "python", "navsim_v1", "navsim_v2", "nuplan")
+        needed = [f"--{n.replace('_', '-')}" for n in names if not getattr(args, n)]
         if needed:
             raise ValueError(f"bench navsim-official: {', '.join(needed)} required (docs/navsim.md)")
         work = args.out if args.out != "outputs/schedule" else "outputs/navsim_official"
-        print_result(cross_check(args.root, args.python, args.navsim_v1, args.navsim_v2, args.nuplan, work))
+        if args.targets:
+            from .data.navsim.devkit import compare_transfuser_targets
+
+            tokens = os.path.join(args.root, "tokens.yaml")  # an export's scene filter: its world scenes first
+            print_result(compare_transfuser_targets(args.python, args.navsim_v2, args.nuplan, args.root,
+                                                    args.maps_root or os.path.join(args.root, "maps"), args.logs, work,
+                                                    n=args.n, tokens=tokens if os.path.isfile(tokens) else None))
+        else:
+            print_result(cross_check(args.root, args.python, args.navsim_v1, args.navsim_v2, args.nuplan, work))
     elif args.what in ("confidence", "world-model-target"):
         from .bench_map_world import bench_confidence, bench_world_model_target
 
@@ -398,6 +407,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--navsim-v1", help="navsim-official: a navsim v1.1 checkout (0811876c)")
     b.add_argument("--navsim-v2", help="navsim-official: a navsim v2.2 checkout (0a380a90)")
     b.add_argument("--nuplan", help="navsim-official: a nuplan-devkit checkout (e9241677)")
+    b.add_argument("--targets", action="store_true",
+                   help="navsim-official: compare TransFuser's targets with navsim's TransfuserTargetBuilder instead")
+    b.add_argument("--maps-root", help="navsim-official --targets: the maps (default <root>/maps)")
+    b.add_argument("--logs", default="val", help="navsim-official --targets: the navsim_logs folder (default val)")
     b.set_defaults(func=_bench)
     d = sub.add_parser("data", help="feature caches: build and verify")
     dsub = d.add_subparsers(dest="action", required=True)

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import pickle
 from pathlib import Path
 
 import cv2
@@ -28,6 +27,8 @@ import numpy as np
 import shapely
 
 from mapworld.data.navsim import maps
+from mapworld.data.navsim.export import LOCATION_CRS, MAP_VERSIONS
+from mapworld.data.navsim.logs import write_log
 from mapworld.data.navsim.pcd import write_pcd
 
 ORIGIN = np.array([664000.0, 3999000.0])
@@ -138,6 +139,9 @@ def build(root: Path, split: str = "mini", annotated: bool = True) -> dict[str, 
     root = Path(root)
     maps_root, data_root = root / "maps", root / "data"
     maps.write_map(maps_root, LOCATION, VERSION, map_layers(), CRS)
+    for other, (crs, _, _) in LOCATION_CRS.items():  # nuPlan's maps DB opens all four locations
+        if other != LOCATION:
+            maps.write_map(maps_root, other, MAP_VERSIONS[other], {}, crs)
     (data_root / "navsim_logs" / split).mkdir(parents=True, exist_ok=True)
     for log_index, log_name in enumerate(LOGS):
         frames = []
@@ -194,6 +198,5 @@ def build(root: Path, split: str = "mini", annotated: bool = True) -> dict[str, 
                 del frames[-1]["anns"]
         for a, b in zip(frames[:-1], frames[1:], strict=True):
             a["sample_next"] = b["token"]
-        with open(data_root / "navsim_logs" / split / f"{log_name}.pkl", "wb") as f:
-            pickle.dump(frames, f)
+        write_log(data_root / "navsim_logs" / split / f"{log_name}.pkl", frames)  # loadable by numpy 1 (navsim)
     return {"data": data_root, "maps": maps_root}

@@ -187,6 +187,48 @@ def official_scores(version: int, python: str, navsim: Path, nuplan: Path, root:
     return out
 
 
+def compare_transfuser_targets(python: str, navsim: str, nuplan: str, data_root: str, maps_root: str, split: str,
+                               work: str, n: int | None = None, tokens: str | None = None) -> dict:
+    """TransFuser's targets (paper profile) built by our NAVSIM source and by navsim v2.2's own
+    ``TransfuserTargetBuilder`` on the same scenes: pixel-exact BEV semantic maps, agent states, trajectory."""
+    from .source import NavsimSource
+
+    navsim, nuplan = check_checkout("navsim_v2", navsim).resolve(), check_checkout("nuplan", nuplan).resolve()
+    check_environment(python)
+    work = Path(work).resolve()
+    work.mkdir(parents=True, exist_ok=True)
+    split_spec = {"logs": split, "tokens": tokens} if tokens else {"logs": split}
+    sensors = (Path(data_root) / "sensor_blobs" / split).is_dir()
+    source = NavsimSource({split: split_spec}, profile="paper", sensors=sensors, data_root=data_root,
+                          maps_root=maps_root)
+    dataset = source.dataset(split)
+    count = len(dataset) if n is None else min(n, len(dataset))
+    ours = [dataset.sample(i) for i in range(count)]
+    (work / "target_tokens.txt").write_text("\n".join(s["meta"]["token"] for s in ours) + "\n")
+    shutil.copy(Path(__file__).with_name("devkit_agent.py"), work / "devkit_agent.py")
+    env = {**os.environ, "OPENSCENE_DATA_ROOT": str(Path(data_root).resolve()),
+           "NUPLAN_MAPS_ROOT": str(Path(maps_root).resolve()), "NUPLAN_MAP_VERSION": "nuplan-maps-v1.0",
+           "PYTHONPATH": os.pathsep.join([str(navsim), str(nuplan)])}
+    _run([python, str(work / "devkit_agent.py"), "targets", str(Path(data_root).resolve()), split,
+          str(work / "target_tokens.txt"), str(work / "navsim_targets.npz"), "1" if sensors else "0"], env,
+         work / "targets.log", "navsim TransfuserTargetBuilder")
+    theirs = np.load(work / "navsim_targets.npz")
+    bev = np.array([(s["targets"]["bev_semantic"] != theirs["bev_semantic_map"][i].astype(np.int64)).sum()
+                    for i, s in enumerate(ours)])
+    labels = np.array([(s["targets"]["agent_labels"] == theirs["agent_labels"][i]).all() for i, s in enumerate(ours)])
+    states = max(float(np.abs(s["targets"]["agent_states"] - theirs["agent_states"][i]).max()) for i, s in enumerate(ours))
+    trajectory = max(float(np.abs(s["targets"]["trajectory"] - theirs["trajectory"][i]).max()) for i, s in enumerate(ours))
+    result = {"scenes": count, "bev_semantic_exact_scenes": int((bev == 0).sum()),
+              "bev_semantic_pixels_differing": int(bev.sum()), "agent_labels_equal_scenes": int(labels.sum()),
+              "agent_states_max_abs": states, "trajectory_max_abs": trajectory, "sensors": sensors}
+    if sensors:  # TransfuserFeatureBuilder: camera_feature, lidar_feature, status_feature
+        for ours_key, theirs_key in (("camera", "camera_feature"), ("lidar", "lidar_feature"),
+                                     ("ego_status", "status_feature")):
+            result[f"{ours_key}_max_abs"] = max(float(np.abs(np.asarray(s["features"][ours_key]) - theirs[theirs_key][i]).max())
+                                                for i, s in enumerate(ours))
+    return result
+
+
 def _value(x) -> float:
     try:
         return float(x)

@@ -112,12 +112,14 @@ def lidar_histogram(points: np.ndarray, pixels_per_meter: float) -> np.ndarray:
     Like ``np.histogramdd``, the last bin includes its right edge.
     """
     n = int(round(2 * HALF_EXTENT * pixels_per_meter))
-    x, y, z = points[0].astype(np.float64), points[1].astype(np.float64), points[2]
+    x, y, z = points[0], points[1], points[2]
     above = (z < MAX_HEIGHT) & (z > SPLIT_HEIGHT)
-    ix = np.floor((x + HALF_EXTENT) * pixels_per_meter).astype(np.int64)
-    iy = np.floor((y + HALF_EXTENT) * pixels_per_meter).astype(np.int64)
-    ix[x == HALF_EXTENT] = n - 1
-    iy[y == HALF_EXTENT] = n - 1
+    # np.histogramdd's binning, to the last bit: searchsorted on the linspace edges
+    edges = np.linspace(-HALF_EXTENT, HALF_EXTENT, n + 1)
+    ix = np.searchsorted(edges, x, side="right") - 1
+    iy = np.searchsorted(edges, y, side="right") - 1
+    ix[x == edges[-1]] = n - 1
+    iy[y == edges[-1]] = n - 1
     ok = above & (ix >= 0) & (ix < n) & (iy >= 0) & (iy < n)
     counts = np.bincount(ix[ok] * n + iy[ok], minlength=n * n).reshape(n, n)
     return lidar_feature_from_counts(np.minimum(counts, HIST_MAX_PER_PIXEL).astype(np.uint8))
