@@ -81,6 +81,18 @@ def observed_agents(scene: dict, initial_state: torch.Tensor) -> dict[str, torch
     return {"boxes": box0, "velocity": velocity, "dynamic": dynamic, "kept": dynamic | static}
 
 
+def _compact(obs: dict) -> dict:
+    """The observation with the kept agents first and the never-kept slots cut (the search's cost)."""
+    order = torch.argsort((~obs["kept"]).to(torch.int8), dim=1, stable=True)
+    n = max(int(obs["kept"].sum(1).max()), 1)
+    idx = order[:, :n]
+
+    def take(x):
+        return torch.gather(x, 1, idx.reshape(*idx.shape, *[1] * (x.ndim - 2)).expand(-1, -1, *x.shape[2:]))
+
+    return {k: take(v) for k, v in obs.items()}
+
+
 def boxes_at(obs: dict, steps: torch.Tensor) -> torch.Tensor:
     """Observed boxes (B, len(steps), A, 5) at simulation steps ``steps`` (each on its 0.2 s map)."""
     t = (torch.div(steps, OBSERVATION_RESOLUTION, rounding_mode="floor") * OBSERVATION_RESOLUTION).to(
@@ -133,6 +145,15 @@ def _path(route: torch.Tensor, valid: torch.Tensor, offset: float) -> tuple[torc
     return torch.cat([line, head[..., None]], -1), cum
 
 
+def _remap(s: torch.Tensor, cum_from: torch.Tensor, cum_to: torch.Tensor) -> torch.Tensor:
+    """Arclengths (B, N) along one path as arclengths along its parallel (vertex i to vertex i, linear between)."""
+    idx = torch.searchsorted(cum_from.contiguous(), s.contiguous()).clamp(1, cum_from.shape[1] - 1)
+    f0, f1 = torch.gather(cum_from, 1, idx - 1), torch.gather(cum_from, 1, idx)
+    t0, t1 = torch.gather(cum_to, 1, idx - 1), torch.gather(cum_to, 1, idx)
+    w = ((s - f0) / (f1 - f0).clamp(min=1e-9)).clamp(0, 1)
+    return t0 + w * (t1 - t0)
+
+
 def _on_path(path: torch.Tensor, cum: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     """Poses (B, N, 3) at arclengths ``s`` (B, N) along a path, clamped to its ends."""
     s = torch.minimum(s.clamp(min=0.0), cum[:, -1:])
@@ -169,32 +190,39 @@ def idm_references(scene: dict, initial_state: torch.Tensor) -> torch.Tensor:
     route, valid = scene["route"].to(initial_state.dtype), scene["route_valid"]
     b = route.shape[0]
     n_long = len(SPEED_FRACTIONS)
-    obs = observed_agents(scene, initial_state)
+    obs = _compact(observed_agents(scene, initial_state))
     limit = scene["speed_limit"].to(route.dtype).reshape(b, 1)
     target = limit * torch.tensor(SPEED_FRACTIONS, dtype=route.dtype)[None]  # (B, 5)
     sqrt_ab = 2 * math.sqrt(IDM["a_max"] * IDM["decel_max"])
-    steps = torch.arange(NUM_STATES)
-    boxes_t = boxes_at(obs, steps)  # (B, 41, A, 5)
-    corners_t = box_corners(*(boxes_t[..., i] for i in range(5)))  # (B, 41, A, 4, 2)
+    steps = torch.arange(0, NUM_STATES, LEAD_UPDATE)  # the leading agent is searched at these steps only
+    boxes_t = boxes_at(obs, steps)  # (B, S, A, 5)
+    corners_t = box_corners(*(boxes_t[..., i] for i in range(5)))  # (B, S, A, 4, 2)
     ego_box0 = _footprint(initial_state[:, None, :3])[:, 0]  # (B, 4, 2)
     collided = (box_distance(ego_box0[:, None], corners_t[:, 0]) <= 0) & obs["kept"]  # ignored from then on
     speed0 = torch.linalg.vector_norm(obs["velocity"], dim=-1)
     out = []
+    # the objects' centres projected once on the centerline, their boxes' extents along and across the
+    # path from their heading relative to it; on a parallel the lateral offset shifts by the offset and the
+    # arclength maps vertex to vertex (exact on straight paths)
+    a = boxes_t.shape[2]
+    along_c, lateral_c = project_signed(boxes_t[..., :2].reshape(b, -1, 2), route, valid)
+    centre_cum = _path(route, valid, 0.0)[1]
+    relative = boxes_t[..., 2].reshape(b, -1) - _on_path(route, centre_cum, along_c)[..., 2]
+    half_l, half_w = boxes_t[..., 3].reshape(b, -1) / 2, boxes_t[..., 4].reshape(b, -1) / 2
+    extent_lat = (half_l * torch.sin(relative)).abs() + (half_w * torch.cos(relative)).abs()
+    extent_lon = ((half_l * torch.cos(relative)).abs() + (half_w * torch.sin(relative)).abs()).reshape(b, len(steps), a)
+    extent_lat = extent_lat.reshape(b, len(steps), a)
     for offset in LATERAL_OFFSETS:
         path, cum = _path(route, valid, offset)
         ego_s = project_signed(initial_state[:, None, :2], path, valid)[0][:, 0]  # (B,)
         reach = ego_s + target[:, -1] * HORIZON_S
         # the corridor test: corners and centre within half the ego width of the path ahead
-        a = boxes_t.shape[2]
-        probe = torch.cat([corners_t, boxes_t[..., None, :2]], -2)  # (B, 41, A, 5, 2)
-        along, lateral = project_signed(probe.reshape(b, -1, 2), path, valid)
-        along, lateral = along.reshape(b, NUM_STATES, a, 5), lateral.reshape(b, NUM_STATES, a, 5)
+        centroid_s = _remap(along_c, centre_cum, cum).reshape(b, len(steps), a)  # (B, S, A)
+        lateral = (lateral_c - offset).reshape(b, len(steps), a)
         half = EGO_WIDTH / 2
-        within = (along >= ego_s[:, None, None, None] - half) & (along <= reach[:, None, None, None] + half)
-        near = ((lateral.abs() <= half) & within).any(-1)
-        straddle = ((lateral.min(-1).values < 0) & (lateral.max(-1).values > 0) & within.any(-1))
-        in_corridor = (near | straddle) & obs["kept"][:, None] & ~collided[:, None]  # (B, 41, A)
-        centroid_s = along[..., 4]  # (B, 41, A)
+        within = (centroid_s + extent_lon >= ego_s[:, None, None] - half) & (
+            centroid_s - extent_lon <= reach[:, None, None] + half)
+        in_corridor = (lateral.abs() - extent_lat <= half) & within & obs["kept"][:, None] & ~collided[:, None]
         red_start, red_end, red_centre = _red_connectors(scene, path, cum, valid)
         red_in = (red_start < reach[:, None] + half) & (red_end > ego_s[:, None] - half)
         red_in &= ~((ego_s[:, None] - EGO_REAR >= red_start) & (ego_s[:, None] + EGO_FRONT <= red_end))  # ego inside
@@ -204,11 +232,13 @@ def idm_references(scene: dict, initial_state: torch.Tensor) -> torch.Tensor:
         poses = [_on_path(path, cum, x)]
         for k in range(1, NUM_STATES):
             if k % LEAD_UPDATE == 0:
-                ego_box = _footprint(_on_path(path, cum, x))  # (B, 5, 4, 2) at the previous state
-                ego_h = _on_path(path, cum, x)[..., 2]
-                ahead = in_corridor[:, k, None, :] & (centroid_s[:, k, None, :] > x[..., None])  # (B, 5, A)
-                gap = box_distance(ego_box[:, :, None], corners_t[:, k, None])  # (B, 5, A)
-                gap = torch.where(ahead, gap, torch.full_like(gap, math.inf))
+                j = k // LEAD_UPDATE
+                pose = _on_path(path, cum, x)  # the previous state
+                ego_box, ego_h = _footprint(pose), pose[..., 2]  # (B, 5, 4, 2), (B, 5)
+                ahead = in_corridor[:, j, None, :] & (centroid_s[:, j, None, :] > x[..., None])  # (B, 5, A)
+                gap = torch.full(ahead.shape, math.inf, dtype=route.dtype)  # (B, 5, A): distances of those ahead
+                bi, pi, ai = ahead.nonzero(as_tuple=True)
+                gap[bi, pi, ai] = box_distance(ego_box[bi, pi], corners_t[bi, j, ai])
                 red_gap = (red_start[:, None] - (x[..., None] + EGO_FRONT)).clamp(min=0.0)  # (B, 5, L)
                 red_ok = red_in[:, None] & (red_centre[:, None] > x[..., None])
                 red_gap = torch.where(red_ok, red_gap, torch.full_like(red_gap, math.inf))
@@ -216,7 +246,7 @@ def idm_references(scene: dict, initial_state: torch.Tensor) -> torch.Tensor:
                 light_gap = red_gap.min(-1).values
                 use_light = light_gap < obj_gap
                 nearest = torch.minimum(obj_gap, light_gap)
-                heading = torch.gather(boxes_t[:, k, :, 2], 1, obj)
+                heading = torch.gather(boxes_t[:, j, :, 2], 1, obj)
                 speed = torch.gather(speed0, 1, obj) * torch.gather(obs["dynamic"], 1, obj)
                 projected = speed * torch.cos(wrap(heading - ego_h))
                 found = torch.isfinite(nearest)
@@ -236,7 +266,8 @@ def idm_references(scene: dict, initial_state: torch.Tensor) -> torch.Tensor:
 
 def pdm_closed(scene: dict, initial_state: torch.Tensor) -> dict[str, dict]:
     """PDM-Closed per version: ``{"v1": {"plan", "states", <sub-scores>}, "v2": {...}}``; ``plan`` (B, 8, 3)
-    at 2 Hz, ``states`` (B, 41, 11) simulated, sub-scores against the logged ``scene``."""
+    at 2 Hz, ``states`` (B, 41, 11) simulated, and against the logged ``scene`` what the EP normaliser
+    needs: nc, dac, ddc, tlc, progress."""
     b = initial_state.shape[0]
     refs = idm_references(scene, initial_state)  # (B, 15, 41, 3)
     n = refs.shape[1]
@@ -251,7 +282,7 @@ def pdm_closed(scene: dict, initial_state: torch.Tensor) -> dict[str, dict]:
         best = (s["progress"] * multiplier(s)).reshape(b, n).max(1).values.repeat_interleave(n)
         picks[version] = aggregate(s, best)[key].reshape(b, n).argmax(1)  # the first best, as np.argmax
     kept = torch.stack([states.reshape(b, n, *states.shape[1:])[rows, picks[v]] for v in ("v1", "v2")], 1)
-    gt = sub_scores(kept.flatten(0, 1), scene)  # two rows per scene, as repeat_interleave(2) lays them out
+    gt = sub_scores(kept.flatten(0, 1), scene, multiplicative_only=True)  # two rows per scene (repeat_interleave)
     out = {}
     for j, version in enumerate(("v1", "v2")):
         chosen = {k: v.reshape(b, 2, *v.shape[1:])[:, j] for k, v in gt.items()}

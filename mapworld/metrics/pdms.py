@@ -51,13 +51,15 @@ def expand(scene: dict, n: int) -> dict:
             for k, v in scene.items()}
 
 
-def sub_scores(states: torch.Tensor, scene: dict, history: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+def sub_scores(states: torch.Tensor, scene: dict, history: torch.Tensor | None = None,
+               multiplicative_only: bool = False) -> dict[str, torch.Tensor]:
     """Every sub-score (B,) of simulated states (B, 41, 11); HC needs ``history`` (B, 15, 11).
 
     Keys: nc, dac, ddc (v2 rule), tlc, ttc_v1, ttc_v2, c (v1), lk, hc, progress (raw, m).
     Without ``history``, HC is 1, as for NAVSIM's human run, which passes no past. ``scene``
     may hold one row per n consecutive state rows (candidates of one scene); it is expanded
-    here, after the agent slots are cut to those any of the n rows can meet.
+    here, after the agent slots are cut to those any of the n rows can meet. ``multiplicative_only``:
+    just what an EP normaliser needs (nc, dac, ddc, tlc, progress).
     """
     rows = states.shape[0] // scene["agent_boxes"].shape[0]
     near = nearby_agents(states, scene)
@@ -66,6 +68,10 @@ def sub_scores(states: torch.Tensor, scene: dict, history: torch.Tensor | None =
     scene = near
     areas = ego_areas(states, scene)
     corners, _ = ego_points(states)
+    if multiplicative_only:
+        return {"nc": no_at_fault_collisions(states, areas, near, corners), "dac": drivable_area_compliance(areas),
+                "ddc": driving_direction_compliance(areas, version=2), "tlc": traffic_light_compliance(areas),
+                "progress": raw_progress(areas, scene)}
     ttc_v1, ttc_v2 = time_to_collision(states, areas, near, corners)
 
     def as_tensor(x):
