@@ -80,10 +80,16 @@ def test_oncoming_is_everything_outside_the_route_roadblocks_lanes():
     assert not set(_lateral_where(s, "drivable", value=False)) - set(_lateral_where(s, "oncoming"))  # off road too
 
 
+def _oncoming_lane(s):
+    """Lateral positions at x = 20 m on drivable cells left of the ego that count as oncoming (the opposite road)."""
+    drivable = set(_lateral_where(s, "drivable"))
+    return [y for y in _lateral_where(s, "oncoming") if y > 0 and y in drivable]
+
+
 def test_driving_in_the_oncoming_lane_breaks_ddc():
-    s = _find("cruise", lambda s: _straight_road(s) and len(_lateral_where(s, "oncoming")) > 4)
+    s = _find("cruise", lambda s: _straight_road(s) and len(_oncoming_lane(s)) > 4)
     scene = _batch(s)
-    y = float(np.median(_lateral_where(s, "oncoming")))
+    y = float(np.median(_oncoming_lane(s)))
     areas = ego_areas(_states(10 * T, np.full(41, y)), scene)
     assert areas.oncoming[0, 5:30].all()
     assert driving_direction_compliance(areas).item() == 0.0  # 10 m of oncoming progress within 1 s
