@@ -75,3 +75,18 @@ def test_projection_equals_the_all_segments_projection():
             k = int(dist.argmin())
             assert abs(along[i, t].item() - (start[k] + u[k] * np.hypot(*seg_d[k]))) < 1e-9
             assert abs(abs(lateral[i, t].item()) - dist[k]) < 1e-9
+
+
+def test_v1_comfort_smooths_over_the_whole_horizon_as_navsim_v1():
+    """navsim v1.1's ``_compute_lon_acceleration`` / ``_compute_lon_jerk_metric`` pass
+    ``window_length=n_time``: a stop from 4.8 m/s (the LQR brakes at about -3.3 m/s^2 within 0.4 s)
+    has a longitudinal jerk over 4.13 m/s^3 with v2's 15-step window but not over all 41 steps."""
+    from mapworld.metrics.comfort import CHECK_NAMES, comfort_checks
+    from mapworld.metrics.simulation import simulate
+
+    initial = torch.zeros(1, 11, dtype=torch.float64)
+    initial[0, 3], initial[0, 5] = 4.7799, -0.8827
+    states = simulate(torch.zeros(1, 8, 3, dtype=torch.float64), initial).numpy()
+    assert comfort_score(states).tolist() == [1.0]
+    v2_windows = dict(zip(CHECK_NAMES, comfort_checks(states[..., 2], states[..., 5:7], 0.1)[0], strict=True))
+    assert not v2_windows["lon_jerk"] and all(v for k, v in v2_windows.items() if k != "lon_jerk")

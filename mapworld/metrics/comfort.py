@@ -55,14 +55,18 @@ def _smooth(y: np.ndarray, window: int = 8, poly: int = 2) -> np.ndarray:
 
 
 def comfort_signals(heading: np.ndarray, accel_body: np.ndarray, dt: float,
-                    accel_magnitude: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                    accel_magnitude: np.ndarray | None = None, accel_window: int = 8,
+                    jerk_window: int = 15) -> dict[str, np.ndarray]:
     """Filtered signals (..., T) from headings (..., T) and body-frame accelerations (..., T, 2).
 
     ``accel_magnitude`` (..., T) overrides ``|accel_body|`` for the jerk (NAVSIM v2 takes the
-    longitudinal and lateral signals at the centre but the magnitude at the rear axle).
+    longitudinal and lateral signals at the centre but the magnitude at the rear axle). The
+    accelerations checked are smoothed over ``accel_window`` steps; the jerks are the derivatives
+    (window ``jerk_window``) of the accelerations smoothed over 8 steps (``_extract_ego_jerk``).
     """
-    lon = np.round(_smooth(accel_body[..., 0]), 8)
-    lat = np.round(_smooth(accel_body[..., 1]), 8)
+    lon8 = np.round(_smooth(accel_body[..., 0]), 8)
+    lon = lon8 if accel_window == 8 else np.round(_smooth(accel_body[..., 0], accel_window), 8)
+    lat = np.round(_smooth(accel_body[..., 1], accel_window), 8)
     if accel_magnitude is None:
         accel_magnitude = np.hypot(accel_body[..., 0], accel_body[..., 1])
     mag = np.round(_smooth(accel_magnitude), 8)
@@ -70,17 +74,18 @@ def comfort_signals(heading: np.ndarray, accel_body: np.ndarray, dt: float,
     return {
         "lon_accel": lon,
         "lat_accel": lat,
-        "jerk": np.round(_derivative(mag, dt, 1, 2, 15), 8),
-        "lon_jerk": np.round(_derivative(lon, dt, 1, 2, 15), 8),
+        "jerk": np.round(_derivative(mag, dt, 1, 2, jerk_window), 8),
+        "lon_jerk": np.round(_derivative(lon8, dt, 1, 2, jerk_window), 8),
         "yaw_accel": np.round(_derivative(h, dt, 2, 3, 5), 8),
         "yaw_rate": np.round(_derivative(h, dt, 1, 2, 5), 8),
     }
 
 
 def comfort_checks(heading: np.ndarray, accel_body: np.ndarray, dt: float,
-                   accel_magnitude: np.ndarray | None = None) -> np.ndarray:
+                   accel_magnitude: np.ndarray | None = None, accel_window: int = 8,
+                   jerk_window: int = 15) -> np.ndarray:
     """(..., 6) booleans in :data:`CHECK_NAMES` order: each bound holds at every step."""
-    sig = comfort_signals(heading, accel_body, dt, accel_magnitude)
+    sig = comfort_signals(heading, accel_body, dt, accel_magnitude, accel_window, jerk_window)
     ok = [
         ((sig["lon_accel"] > MIN_LON_ACCEL) & (sig["lon_accel"] < MAX_LON_ACCEL)).all(-1),
         (np.abs(sig["lat_accel"]) < MAX_ABS_LAT_ACCEL).all(-1),
@@ -115,9 +120,15 @@ def _numpy(states) -> np.ndarray:
 
 
 def comfort_score(states) -> np.ndarray:
-    """NAVSIM v1's C (B,) of simulated states (B, T, 11) (NAVSIM ``StateIndex``; rear-axle accelerations)."""
+    """NAVSIM v1's C (B,) of simulated states (B, T, 11) (NAVSIM ``StateIndex``; rear-axle accelerations).
+
+    navsim v1.1's ``_compute_lon_acceleration`` / ``_compute_lat_acceleration`` smooth over all T
+    steps and ``_compute_jerk_metric`` / ``_compute_lon_jerk_metric`` differentiate over all T
+    (``window_length=n_time``); its yaw signals keep the 5-step window (``_extract_ego_yaw_rate``
+    does not pass its window on). v2.2 keeps the defaults 8 / 15 / 5 (HC)."""
     x = _numpy(states)
-    return comfort_checks(x[..., 2], x[..., 5:7], 0.1).all(-1).astype(np.float64)
+    t = x.shape[-2]
+    return comfort_checks(x[..., 2], x[..., 5:7], 0.1, accel_window=t, jerk_window=t).all(-1).astype(np.float64)
 
 
 def centre_accelerations(states: np.ndarray, rear_axle_to_centre: float | None = None) -> np.ndarray:
