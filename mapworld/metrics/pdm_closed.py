@@ -36,6 +36,7 @@ import torch
 
 from ..data.world.geometry import box_corners
 from ..data.world.scenarios import EGO_CENTER_SHIFT, EGO_FRONT, EGO_LENGTH, EGO_REAR, EGO_WIDTH
+from .areas import lookup
 from .pdms import sub_scores, v1_aggregate, v1_multiplier, v2_aggregate, v2_multiplier
 from .progress import project_signed
 from .simulation import DT, NUM_STATES, simulate, wrap
@@ -173,8 +174,6 @@ def _footprint(poses: torch.Tensor) -> torch.Tensor:
 
 def _red_connectors(scene: dict, path: torch.Tensor, cum: torch.Tensor, valid: torch.Tensor):
     """Start, end and centre arclength (B, L) of each route connector red at t = 0 on this path (inf: none)."""
-    from .areas import lookup
-
     light = lookup(scene["light_id"], path[..., :2], outside=0).long()  # (B, P)
     red0 = scene["light_red"][:, :, 0]  # (B, L)
     ids = torch.arange(1, red0.shape[1] + 1, device=light.device)
@@ -185,12 +184,13 @@ def _red_connectors(scene: dict, path: torch.Tensor, cum: torch.Tensor, valid: t
     return start, end, (start + end) / 2
 
 
-def idm_references(scene: dict, initial_state: torch.Tensor) -> torch.Tensor:
-    """The 15 proposals' reference poses (B, 15, 41, 3) at 0.1 s from t = 0, centerline first."""
+def idm_references(scene: dict, initial_state: torch.Tensor, obs: dict | None = None) -> torch.Tensor:
+    """The 15 proposals' reference poses (B, 15, 41, 3) at 0.1 s from t = 0, centerline first; ``obs`` the
+    :func:`observed_agents` of the scene when already computed."""
     route, valid = scene["route"].to(initial_state.dtype), scene["route_valid"]
     b = route.shape[0]
     n_long = len(SPEED_FRACTIONS)
-    obs = _compact(observed_agents(scene, initial_state))
+    obs = _compact(observed_agents(scene, initial_state) if obs is None else obs)
     limit = scene["speed_limit"].to(route.dtype).reshape(b, 1)
     target = limit * torch.tensor(SPEED_FRACTIONS, dtype=route.dtype)[None]  # (B, 5)
     sqrt_ab = 2 * math.sqrt(IDM["a_max"] * IDM["decel_max"])
@@ -269,11 +269,11 @@ def pdm_closed(scene: dict, initial_state: torch.Tensor) -> dict[str, dict]:
     at 2 Hz, ``states`` (B, 41, 11) simulated, and against the logged ``scene`` what the EP normaliser
     needs: nc, dac, ddc, tlc, progress."""
     b = initial_state.shape[0]
-    refs = idm_references(scene, initial_state)  # (B, 15, 41, 3)
+    obs = observed_agents(scene, initial_state)
+    refs = idm_references(scene, initial_state, obs)  # (B, 15, 41, 3)
     n = refs.shape[1]
     flat = refs.reshape(b * n, NUM_STATES, 3)
     states = simulate(flat[:, 1:], initial_state.repeat_interleave(n, 0), interval=DT, start_pose=flat[:, 0])
-    obs = observed_agents(scene, initial_state)
     s = sub_scores(states, forecast_scene(scene, obs))  # navsim scores the proposals without history
     rows = torch.arange(b)
     picks = {}
