@@ -36,7 +36,7 @@ import torch
 
 from ..data.world.geometry import box_corners
 from ..data.world.scenarios import EGO_CENTER_SHIFT, EGO_FRONT, EGO_LENGTH, EGO_REAR, EGO_WIDTH
-from .areas import lookup
+from .areas import ego_points, lookup
 from .pdms import sub_scores, v1_aggregate, v1_multiplier, v2_aggregate, v2_multiplier
 from .progress import project_signed
 from .simulation import DT, NUM_STATES, simulate, wrap
@@ -167,11 +167,6 @@ def _on_path(path: torch.Tensor, cum: torch.Tensor, s: torch.Tensor) -> torch.Te
     return torch.cat([p0[..., :2] + w * (p1[..., :2] - p0[..., :2]), wrap(heading)[..., None]], -1)
 
 
-def _footprint(poses: torch.Tensor) -> torch.Tensor:
-    x, y, h = poses[..., 0], poses[..., 1], poses[..., 2]
-    return box_corners(x, y, h, torch.full_like(x, EGO_LENGTH), torch.full_like(x, EGO_WIDTH), EGO_CENTER_SHIFT)
-
-
 def _red_connectors(scene: dict, path: torch.Tensor, cum: torch.Tensor, valid: torch.Tensor):
     """Start, end and centre arclength (B, L) of each route connector red at t = 0 on this path (inf: none)."""
     light = lookup(scene["light_id"], path[..., :2], outside=0).long()  # (B, P)
@@ -197,7 +192,7 @@ def idm_references(scene: dict, initial_state: torch.Tensor, obs: dict | None = 
     steps = torch.arange(0, NUM_STATES, LEAD_UPDATE)  # the leading agent is searched at these steps only
     boxes_t = boxes_at(obs, steps)  # (B, S, A, 5)
     corners_t = box_corners(*(boxes_t[..., i] for i in range(5)))  # (B, S, A, 4, 2)
-    ego_box0 = _footprint(initial_state[:, None, :3])[:, 0]  # (B, 4, 2)
+    ego_box0 = ego_points(initial_state[:, None, :3])[0][:, 0]  # (B, 4, 2)
     collided = (box_distance(ego_box0[:, None], corners_t[:, 0]) <= 0) & obs["kept"]  # ignored from then on
     speed0 = torch.linalg.vector_norm(obs["velocity"], dim=-1)
     out = []
@@ -233,8 +228,8 @@ def idm_references(scene: dict, initial_state: torch.Tensor, obs: dict | None = 
         for k in range(1, NUM_STATES):
             if k % LEAD_UPDATE == 0:
                 j = k // LEAD_UPDATE
-                pose = _on_path(path, cum, x)  # the previous state
-                ego_box, ego_h = _footprint(pose), pose[..., 2]  # (B, 5, 4, 2), (B, 5)
+                pose = poses[-1]  # the previous state, already on the path
+                ego_box, ego_h = ego_points(pose)[0], pose[..., 2]  # (B, 5, 4, 2), (B, 5)
                 ahead = in_corridor[:, j, None, :] & (centroid_s[:, j, None, :] > x[..., None])  # (B, 5, A)
                 gap = torch.full(ahead.shape, math.inf, dtype=route.dtype)  # (B, 5, A): distances of those ahead
                 bi, pi, ai = ahead.nonzero(as_tuple=True)
