@@ -74,15 +74,19 @@ def digest(sample: dict) -> str:
 # -- hand-built scoring scenes (empty drivable world, one lane id unless split) ----------------
 
 def hand_scene(agents, lanes_split=False):
-    """agents: list of (class, moving (a bool, or a callable of t), per-step boxes (51, 5) callable of t)."""
+    """agents: list of (class, moving (a bool, or a callable of t), per-step boxes (51, 5) callable of t);
+    ``agent_velocity`` is the boxes' rate at t = 0 (the logged velocity of an agent moving as drawn)."""
     g = SCENE_GRID
     a = max(len(agents), 1)
     boxes = torch.zeros(1, 51, a, 5)
     valid = torch.zeros(1, 51, a, dtype=torch.bool)
     moving = torch.zeros(1, 51, a, dtype=torch.bool)
     cls = torch.zeros(1, a, dtype=torch.int64)
+    velocity = torch.zeros(1, a, 2)
     for i, (c, mv, box_at) in enumerate(agents):
         cls[0, i] = c
+        velocity[0, i] = (torch.tensor(box_at(1e-3), dtype=torch.float64)[:2] -
+                          torch.tensor(box_at(0.0), dtype=torch.float64)[:2]).float() / 1e-3
         for k in range(51):
             boxes[0, k, i] = torch.tensor(box_at(k * 0.1), dtype=torch.float32)
             valid[0, k, i] = True
@@ -91,11 +95,32 @@ def hand_scene(agents, lanes_split=False):
     if lanes_split:  # lane boundary along y = 0: the ego straddles two lanes
         lane[0, :, int((0.0 - g.y0) / g.res):] = 2
     return {"agent_boxes": boxes, "agent_valid": valid, "agent_moving": moving, "agent_class": cls,
+            "agent_velocity": velocity,
             "drivable": torch.ones(1, g.height, g.width, dtype=torch.bool), "lane_id": lane,
+            "drivable_sd": torch.ones(1, g.height, g.width, dtype=torch.float16),
+            "connector_bits": torch.zeros(1, g.height, g.width, dtype=torch.int64),
+            "route_area_sd": torch.ones(1, g.height, g.width, dtype=torch.float16),
             "intersection": torch.zeros(1, g.height, g.width, dtype=torch.bool),
             "oncoming": torch.zeros(1, g.height, g.width, dtype=torch.bool),
             "light_id": torch.zeros(1, g.height, g.width, dtype=torch.uint8),
             "light_red": torch.zeros(1, 8, 51, dtype=torch.bool)}
+
+
+def edges_from_masks(scene: dict) -> dict:
+    """``scene`` with ``drivable_sd`` / ``route_area_sd`` derived from its ``drivable`` / ``oncoming`` masks, for
+    hand-built scenes whose edges run along cell boundaries: a cell centre's distance to the nearest cell of
+    the other value, less half a cell (exact there)."""
+    import cv2
+
+    def sd(mask):
+        out = []
+        for m in mask.numpy().astype(np.uint8):
+            inside = cv2.distanceTransform(m, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            outside = cv2.distanceTransform(1 - m, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            out.append(np.clip(np.where(m > 0, inside - 0.5, 0.5 - outside) * SCENE_GRID.res, -1, 1))
+        return torch.as_tensor(np.stack(out), dtype=torch.float16)
+
+    return {**scene, "drivable_sd": sd(scene["drivable"]), "route_area_sd": sd(~scene["oncoming"])}
 
 
 def drive(speed, y=-1.75):

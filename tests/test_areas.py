@@ -133,3 +133,35 @@ def test_crossing_a_red_light_breaks_tlc():
     y = np.interp(start + along, cum, route[:, 1])
     h = np.interp(start + along, cum, route[:, 2])
     assert traffic_light_compliance(ego_areas(_states(x, y, h), scene)).item() == 0.0
+
+
+def test_the_drivable_edge_is_exact_to_the_millimetre_as_navsims_polygon_test():
+    """navsim's DAC tests each corner against the polygons (``pdm_scorer._calculate_ego_area``); a corner
+    5 mm outside an edge is off-road, 5 mm inside is not, however the edge meets the 0.25 m cells."""
+    import shapely
+
+    from mapworld.data.world import raster
+    from mapworld.metrics.areas import lookup, lookup_bilinear
+
+    g, angle = SCENE_GRID, 0.3
+    c, s = np.cos(angle), np.sin(angle)
+    road = shapely.Polygon([(-30, -1.8), (120, -1.8), (120, 1.8), (-30, 1.8)])
+    road = shapely.affinity.rotate(road, angle, origin=(0, 0), use_radians=True)
+    origin = np.array([3.0, -2.0, 0.0])  # the grid's frame, the area in the world frame
+    coarse = np.zeros((g.height, g.width), np.uint8)
+    raster.fill(coarse, [g.pixels(np.asarray(road.exterior.coords)[:, :2] - origin[:2])], 1)
+    sd = torch.as_tensor(raster.signed_distance(coarse, g, origin, raster.boundary_index(road)))[None]
+    u = np.linspace(0, 60, 400)[:, None]
+    left = np.hstack([u * c - 1.8 * s, u * s + 1.8 * c]) - origin[:2]  # the road's y = +1.8 edge, rotated
+    normal = np.array([-s, c])  # out of the road there
+
+    def sd_at(points):
+        return lookup_bilinear(sd, torch.as_tensor(points)[None], -1.0)[0]
+
+    assert (sd_at(left + 0.005 * normal) <= 0).all() and (sd_at(left - 0.005 * normal) > 0).all()
+    right = left - 3.6 * normal  # the y = -1.8 edge
+    assert (sd_at(right - 0.005 * normal) <= 0).all() and (sd_at(right + 0.005 * normal) > 0).all()
+    assert torch.allclose(sd_at(left - 0.1 * normal), torch.full((400,), 0.1, dtype=torch.float64), atol=1e-3)
+    # the cell raster alone cannot tell them apart: the cells under the points are on both sides
+    cells = lookup(torch.as_tensor(coarse, dtype=torch.bool)[None], torch.as_tensor(left + 0.005 * normal)[None])
+    assert cells.any()

@@ -4,7 +4,7 @@ import math
 
 import pytest
 import torch
-from helpers import hand_scene
+from helpers import edges_from_masks, hand_scene
 
 from mapworld.data.world.generator import SCENE_GRID
 from mapworld.metrics.pdm_closed import pdm_closed
@@ -53,7 +53,7 @@ def _round(r, keys):
 
 
 def _score(plan, scene, **kw):
-    return score_plans(plan, scene, **kw)
+    return score_plans(plan, edges_from_masks(scene), **kw)
 
 
 def test_straight_drive_on_an_empty_road_scores_one_everywhere():

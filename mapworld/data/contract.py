@@ -101,10 +101,16 @@ SPEC: tuple[Key, ...] = (
         "alternative expert futures (re-drawn hidden parameters, same past)"),
     # scene: scoring context, independent of the profile; rasters 0.25 m, x in [-24, 104), y in [-56, 56)
     Key("scene", "drivable", ("SH", "SW"), "bool", "always", "drivable area (lanes, junctions, parking)"),
+    Key("scene", "drivable_sd", ("SH", "SW"), "float16", "always",
+        "signed distance (m) of each cell centre to the drivable area's edge, + inside, clipped to +-0.5 (DAC)"),
     Key("scene", "lane_id", ("SH", "SW"), "int16", "always", "lane polygon id + 1 (0 = none); connectors not painted"),
+    Key("scene", "connector_bits", ("SH", "SW"), "int64", "always",
+        "bit j set inside lane connector j (the 63 nearest the ego; connectors overlap), for multiple lanes"),
     Key("scene", "intersection", ("SH", "SW"), "bool", "always", "intersection areas"),
     Key("scene", "oncoming", ("SH", "SW"), "bool", "always",
         "outside every lane and connector of the route's roadblocks (NAVSIM's oncoming traffic area)"),
+    Key("scene", "route_area_sd", ("SH", "SW"), "float16", "always",
+        "signed distance (m) to the edge of the route roadblocks' lanes and connectors, + inside, clipped to +-0.5 (DDC)"),
     Key("scene", "light_id", ("SH", "SW"), "uint8", "always", "traffic light id of on-route connectors (0 = none)"),
     Key("scene", "light_red", ("L", "T"), "bool", "always", "light id - 1 is red at 10 Hz step (0 .. 5 s)"),
     Key("scene", "route", ("P", 3), "float32", "always", "route centerline (x, y, heading) every 1 m from 20 m behind"),
@@ -114,6 +120,8 @@ SPEC: tuple[Key, ...] = (
         "0 none, 1 vehicle, 2 pedestrian, 3 bicycle, 4 cone, 5 barrier, 6 czone sign, 7 generic object"),
     Key("scene", "agent_valid", ("T", "A"), "bool", "always", "agent exists at step"),
     Key("scene", "agent_moving", ("T", "A"), "bool", "always", "agent speed > 0.05 m/s at step"),
+    Key("scene", "agent_velocity", ("A", 2), "float32", "always",
+        "logged velocity (vx, vy) at t = 0 in the ego frame (m/s), 0 where absent; PDM-Closed's forecast"),
     Key("scene", "speed_limit", (1,), "float32", "always", "speed limit of the route lanes (m/s), for PDM-Closed"),
     Key("scene", "ego_state", (11,), "float32", "always", "NAVSIM StateIndex at t = 0 (see prev.ego_state)"),
     Key("scene", "ego_past", (16, 3), "float32", "always", "ego rear-axle poses at 10 Hz, t = -1.5 ... 0 s"),
@@ -131,7 +139,7 @@ SPEC: tuple[Key, ...] = (
 )
 
 _TORCH_DTYPES = {
-    "float32": torch.float32, "int64": torch.int64, "int16": torch.int16, "uint8": torch.uint8, "bool": torch.bool,
+    "float32": torch.float32, "float16": torch.float16, "int64": torch.int64, "int16": torch.int16, "uint8": torch.uint8, "bool": torch.bool,
 }
 
 

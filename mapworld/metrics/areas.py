@@ -4,10 +4,11 @@ Per simulated state the ego's four corners and centre (mapworld's ego box on the
 pose) are looked up in the ``scene`` rasters (0.25 m cells; outside the raster counts as
 off-road). Following NAVSIM's ``pdm_scorer`` (reference notes, section 3.2):
 
-* non-drivable: fewer than four corners on drivable cells;
-* multiple lanes: the corners touch two or more lane ids (the raster holds one id per cell,
-  so "no single lane holds all four corners" is implied); junction cells carry no lane id;
-* oncoming: the centre is in no lane or connector of the route's roadblocks (``scene.oncoming``);
+* non-drivable: a corner outside the drivable polygons, read from the signed distance to their edge
+  (``scene.drivable_sd``, bilinear), exact on straight edges;
+* multiple lanes: the corners touch two or more lanes or lane connectors and no one of them holds all
+  four (``scene.lane_id``, one lane per cell, and ``scene.connector_bits``, overlapping connectors);
+* oncoming: the centre is in no lane or connector of the route's roadblocks (``scene.route_area_sd``);
 * red light: the footprint's outline (points at most a cell apart) or its centre is on a cell of
   a route connector whose light is red at that step (NAVSIM intersects the footprint polygon).
 
@@ -29,7 +30,8 @@ from ..data.world.geometry import box_corners
 from ..data.world.scenarios import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
 from .simulation import HEADING, X, Y
 
-RASTER_KEYS = ("drivable", "lane_id", "intersection", "oncoming", "light_id")  # shared by expanded rows
+RASTER_KEYS = ("drivable", "drivable_sd", "lane_id", "connector_bits", "intersection", "oncoming", "route_area_sd",
+               "light_id")  # shared by expanded rows
 PROBE_SPACING = 0.25  # m, the scene rasters' cell
 DDC_WINDOW = 10  # steps (1 s at 10 Hz)
 DDC_COMPLIANT, DDC_TOLERATED = 2.0, 6.0  # m
@@ -89,10 +91,33 @@ def lookup(raster: torch.Tensor, points: torch.Tensor, outside=0) -> torch.Tenso
     return torch.where(inside, values, torch.as_tensor(outside, dtype=values.dtype, device=values.device))
 
 
+def lookup_bilinear(raster: torch.Tensor, points: torch.Tensor, outside: float) -> torch.Tensor:
+    """Per-scene rasters (S, H, W) of values at cell centres, interpolated bilinearly at ego-frame points
+    (B, ..., 2) (float64); ``outside`` beyond the grid's cell centres. Rows as in :func:`lookup`."""
+    g = SCENE_GRID
+    b, scenes = points.shape[0], raster.shape[0]
+    if b % scenes:
+        raise ValueError(f"lookup_bilinear: {b} rows of points for {scenes} rasters")
+    u = (points[..., 0] - g.x0) / g.res - 0.5
+    v = (points[..., 1] - g.y0) / g.res - 0.5
+    r0, c0 = torch.floor(u), torch.floor(v)
+    fr, fc = (u - r0)[..., None], (v - c0)[..., None]
+    r0, c0 = r0.long(), c0.long()
+    inside = (r0 >= 0) & (r0 < g.height - 1) & (c0 >= 0) & (c0 < g.width - 1)
+    base = (torch.arange(b, device=points.device) // (b // scenes)).reshape(b, *[1] * (r0.ndim - 1)) * (g.height * g.width)
+    cell = base + r0.clamp(0, g.height - 2) * g.width + c0.clamp(0, g.width - 2)
+    flat = raster.reshape(-1)
+    corners = torch.stack([flat[(cell + d).reshape(-1)] for d in (0, 1, g.width, g.width + 1)], -1)
+    corners = corners.reshape(*cell.shape, 4).to(points.dtype)
+    value = ((1 - fr) * ((1 - fc) * corners[..., 0:1] + fc * corners[..., 1:2])
+             + fr * ((1 - fc) * corners[..., 2:3] + fc * corners[..., 3:4]))[..., 0]
+    return torch.where(inside, value, torch.full_like(value, outside))
+
+
 def ego_areas(states: torch.Tensor, scene: dict) -> EgoAreas:
     """Masks for simulated states (B, T, 11) (T <= 51, step k at k * 0.1 s) of a batch's ``scene``."""
     corners, centre = ego_points(states)
-    drivable = lookup(scene["drivable"], corners, outside=False)
+    drivable = lookup_bilinear(scene["drivable_sd"], corners, outside=-1.0) > 0  # inside a polygon, as NAVSIM
     lanes = lookup(scene["lane_id"], corners, outside=0).long()  # (B, T, 4)
     distinct = torch.zeros(lanes.shape[:-1], dtype=torch.long, device=lanes.device)
     for i in range(4):  # number of distinct non-zero ids among the four corners
@@ -100,6 +125,12 @@ def ego_areas(states: torch.Tensor, scene: dict) -> EgoAreas:
         for j in range(i):
             new &= lanes[..., i] != lanes[..., j]
         distinct += new.long()
+    # NAVSIM also counts the lane connectors, which overlap: their bits per corner
+    bits = lookup(scene["connector_bits"], corners, outside=0)
+    touched = bits[..., 0] | bits[..., 1] | bits[..., 2] | bits[..., 3]
+    held = bits[..., 0] & bits[..., 1] & bits[..., 2] & bits[..., 3]
+    one_lane_holds_all = (lanes[..., 0] != 0) & (lanes == lanes[..., :1]).all(-1)
+    two_or_more = (distinct >= 2) | ((distinct == 1) & (touched != 0)) | ((touched & (touched - 1)) != 0)
     probe = footprint_probe(corners, centre)
     light = lookup(scene["light_id"], probe, outside=0).long()  # (B, T, K)
     t = states.shape[1]
@@ -107,8 +138,8 @@ def ego_areas(states: torch.Tensor, scene: dict) -> EgoAreas:
     red_at = torch.gather(red_table.transpose(1, 2), 2, (light - 1).clamp(min=0))  # (B, T, K)
     return EgoAreas(
         non_drivable=~drivable.all(-1),
-        multiple_lanes=distinct >= 2,
-        oncoming=lookup(scene["oncoming"], centre, outside=False),
+        multiple_lanes=two_or_more & ~one_lane_holds_all & (held == 0),
+        oncoming=lookup_bilinear(scene["route_area_sd"], centre, outside=-1.0) <= 0,
         in_intersection=lookup(scene["intersection"], centre, outside=False),
         on_red_light=((light > 0) & red_at).any(-1),
         centre=centre,

@@ -5,8 +5,8 @@ observed at t = 0 only:
 
 * **observation** (``observation/pdm_observation.py`` ``update``, ``pdm_object_manager.py``): the
   agents' boxes at t = 0; vehicles, pedestrians and bicycles (nuPlan's ``AGENT_TYPES``; the
-  nearest 50 / 25 / 10 to the ego centre) move at their t = 0 speed along their heading (turned by
-  pi when they move backwards), the other objects (the nearest 50) stay; the occupancy is sampled
+  nearest 50 / 25 / 10 to the ego centre) move at their logged t = 0 speed (``scene.agent_velocity``)
+  along their heading (turned by pi when the velocity points backwards), the other objects (the nearest 50) stay; the occupancy is sampled
   every 0.2 s (``observation_sample_res=2``); the on-route connectors red at t = 0 are obstacles;
 * **proposals** (``proposal/pdm_generator.py``, ``proposal/batch_idm_policy.py``): the route
   centerline and its parallels 1 m to the right and left, each with five IDM policies (target
@@ -50,6 +50,7 @@ OBSERVATION_RESOLUTION = 2  # steps per occupancy map
 LEAD_UPDATE = 2  # steps between leading-agent searches
 HORIZON_S = 5.0  # the planner's trajectory sampling (4 s proposals + 1 s), which sizes the corridor
 FAR = 1e6
+_DEBUG = None
 
 
 def _nearest(mask: torch.Tensor, distance: torch.Tensor, cap: int) -> torch.Tensor:
@@ -62,12 +63,11 @@ def _nearest(mask: torch.Tensor, distance: torch.Tensor, cap: int) -> torch.Tens
 def observed_agents(scene: dict, initial_state: torch.Tensor) -> dict[str, torch.Tensor]:
     """The t = 0 observation: boxes (B, A, 5), velocity (B, A, 2) along the track heading, ``dynamic``
     and ``kept`` masks (B, A), after PDMObjectManager's per-type caps."""
-    boxes = scene["agent_boxes"].to(initial_state.dtype)
     valid = scene["agent_valid"]
-    box0 = boxes[:, 0]
-    moved = (boxes[:, 1, :, :2] - box0[..., :2]) / DT * (valid[:, 0] & valid[:, 1])[..., None]
-    speed = torch.linalg.vector_norm(moved, dim=-1)
-    forward = wrap(box0[..., 2] - torch.atan2(moved[..., 1], moved[..., 0])).abs() < math.pi / 2
+    box0 = scene["agent_boxes"][:, 0].to(initial_state.dtype)
+    logged = scene["agent_velocity"].to(initial_state.dtype) * valid[:, 0, :, None]
+    speed = torch.linalg.vector_norm(logged, dim=-1)
+    forward = wrap(box0[..., 2] - torch.atan2(logged[..., 1], logged[..., 0])).abs() < math.pi / 2
     track = torch.where(forward, box0[..., 2], box0[..., 2] + math.pi)
     velocity = speed[..., None] * torch.stack([torch.cos(track), torch.sin(track)], -1)
     cls = scene["agent_class"]
@@ -249,6 +249,8 @@ def idm_references(scene: dict, initial_state: torch.Tensor, obs: dict | None = 
                     torch.where(found, x + torch.where(found, nearest, torch.zeros_like(nearest)), cum[:, -1:].expand_as(x)),
                     torch.where(found & ~use_light, projected, torch.zeros_like(projected)),
                     torch.where(found, torch.zeros_like(x), torch.full_like(x, EGO_LENGTH / 2))], -1)
+            if _DEBUG is not None:
+                _DEBUG.append((offset, k, lead.clone(), x.clone(), v.clone()))
             s_star = IDM["min_gap"] + v * IDM["headway"] + v * (v - lead[..., 1]) / sqrt_ab
             s_alpha = torch.clamp(lead[..., 0] - x - lead[..., 2], min=IDM["min_gap"])
             accel = IDM["a_max"] * (1 - (v / target) ** IDM["exponent"] - (s_star / s_alpha) ** 2)

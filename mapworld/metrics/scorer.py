@@ -41,11 +41,12 @@ NUM_POSES = 8
 # bump when a rule changes scores; summaries and leaderboard records carry it. 2: agreement with the
 # official devkit (issue 23): PDM-Closed from the t = 0 observation, the devkit's initial state, EC only
 # where the earlier frame is scored, NAVSIM's oncoming area
-SCORER_VERSION = 2
+SCORER_VERSION = 3
 MAX_SCORED_MODES = 6
 SCORE_KEYS = V1_KEYS + V2_KEYS
-PDMS_FIELDS = ("drivable", "lane_id", "intersection", "oncoming", "light_id", "light_red", "route", "route_valid",
-               "agent_boxes", "agent_class", "agent_valid", "agent_moving", "speed_limit", "ego_state")
+PDMS_FIELDS = ("drivable_sd", "lane_id", "connector_bits", "intersection", "route_area_sd", "light_id", "light_red", "route", "route_valid",
+               "agent_boxes", "agent_class", "agent_valid", "agent_moving", "agent_velocity",
+               "speed_limit", "ego_state")
 EPDMS_FIELDS = {"ego_past_states": "history comfort (HC)", "expert_future": "the human filter",
                 "prev_scored": "extended comfort (EC)"}
 

@@ -81,10 +81,12 @@ SCHEMA = {
     "boundaries": ("LineString", {}),
 }
 
-# Drivable area as NAVSIM's scorer builds it: PDMDrivableMap.from_simulation over ROADBLOCK, ROADBLOCK_CONNECTOR,
-# INTERSECTION and CARPARK_AREA (navsim@0a380a9 .../pdm_planner/observation/pdm_occupancy_map.py). The devkit's
-# own DRIVABLE_AREA adds road_segments and generic_drivable_areas (nuplan_map.py _initialize_drivable_area).
-DRIVABLE_LAYERS = (ROADBLOCK, ROADBLOCK_CONNECTOR, INTERSECTION, CARPARK_AREA)
+# DAC's drivable area as navsim's scorer builds it: PDMDrivableMap.from_simulation queries ROADBLOCK and
+# ROADBLOCK_CONNECTOR but keeps as polygons the roadblocks, INTERSECTION and CARPARK_AREA only (a roadblock
+# connector enters through its lane connectors, which DAC does not count), navsim@0a380a9
+# .../pdm_planner/observation/pdm_occupancy_map.py. The devkit's own DRIVABLE_AREA adds road_segments and
+# generic_drivable_areas (nuplan_map.py _initialize_drivable_area).
+DRIVABLE_LAYERS = (ROADBLOCK, INTERSECTION, CARPARK_AREA)
 
 
 @dataclass

@@ -43,12 +43,16 @@ MOVING_SPEED = 0.05  # m/s
 
 
 def frame_boxes_global(frame: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(N, 5) global boxes, names, track tokens and speeds (m/s) of one annotated frame."""
+    """(N, 5) global boxes, names, track tokens and (N, 2) global velocities (m/s) of one annotated frame
+    (``gt_velocity_3d`` is in the frame's ego frame: navsim's ``annotations_to_detection_tracks`` rotates it
+    by the ego heading)."""
     boxes, names = annotation_boxes(frame)
-    world = boxes_to_global(boxes, global_pose(frame))
-    velocity = np.asarray(frame["anns"]["gt_velocity_3d"], np.float64).reshape(-1, 3)
+    pose = global_pose(frame)
+    world = boxes_to_global(boxes, pose)
+    v = np.asarray(frame["anns"]["gt_velocity_3d"], np.float64).reshape(-1, 3)[:, :2]
+    c, s = np.cos(pose[2]), np.sin(pose[2])
     tracks = np.asarray(frame["anns"]["track_tokens"]).astype(str).reshape(-1)
-    return world, names, tracks, np.hypot(velocity[:, 0], velocity[:, 1])
+    return world, names, tracks, np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], -1)
 
 
 def interpolate_poses(poses: np.ndarray, times: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -59,12 +63,15 @@ def interpolate_poses(poses: np.ndarray, times: np.ndarray, at: np.ndarray) -> n
 
 
 def agent_tracks(frames: list[dict], h: int, origin: np.ndarray, max_agents: int) -> dict[str, np.ndarray]:
-    """``agent_boxes`` (T, A, 5), ``agent_class``, ``agent_valid``, ``agent_moving`` over 0 ... 5 s at 10 Hz."""
+    """``agent_boxes`` (T, A, 5), ``agent_class``, ``agent_valid``, ``agent_moving`` over 0 ... 5 s at 10 Hz and
+    ``agent_velocity`` (A, 2), the logged velocity at t = 0 in the frame of ``origin``."""
     seen: dict[str, list] = {}
+    c, s = np.cos(origin[2]), np.sin(origin[2])
     for k in range(h, min(h + HORIZON_STEPS // STEPS_PER_FRAME + 1, len(frames))):
-        world, names, tracks, speeds = frame_boxes_global(frames[k])
-        for box, name, track, speed in zip(world, names, tracks, speeds, strict=True):
-            seen.setdefault(track, []).append(((k - h) * FRAME_INTERVAL_S, box, name, speed))
+        world, names, tracks, velocities = frame_boxes_global(frames[k])
+        for box, name, track, v in zip(world, names, tracks, velocities, strict=True):
+            local_v = (c * v[0] + s * v[1], -s * v[0] + c * v[1])
+            seen.setdefault(track, []).append(((k - h) * FRAME_INTERVAL_S, box, name, local_v))
     t = np.arange(HORIZON_STEPS) * DT
     boxes = np.zeros((HORIZON_STEPS, max_agents, 5), np.float32)
     valid = np.zeros((HORIZON_STEPS, max_agents), bool)
@@ -76,19 +83,22 @@ def agent_tracks(frames: list[dict], h: int, origin: np.ndarray, max_agents: int
         times = np.array([o[0] for o in obs])
         poses = interpolate_poses(np.stack([o[1][:3] for o in obs]), times, t)
         live = (t >= times[0] - 1e-9) & (t <= times[-1] + 1e-9)
-        speed = np.interp(t, times, [o[3] for o in obs])
+        speed = np.interp(t, times, [np.hypot(*o[3]) for o in obs])
         local = poses_to_local(poses, origin)
         name = obs[0][2]
         label = AGENT_CLASSES.index(name) if name in AGENT_CLASSES else AGENT_CLASSES.index("generic_object")
         # dimensions from the first sighting (StateInterpolator keeps the first box's size)
+        velocity0 = obs[0][3] if live[0] else (0.0, 0.0)
         rows.append((np.hypot(*local[0, :2]) if live[0] else 1e3 + np.hypot(*local[0, :2]), local, obs[0][1][3:5],
-                     live, speed, label))
+                     live, speed, label, velocity0))
     rows.sort(key=lambda r: r[0])
-    for j, (_, local, size, live, speed, label) in enumerate(rows[:max_agents]):
+    velocity = np.zeros((max_agents, 2), np.float32)
+    for j, (_, local, size, live, speed, label, velocity0) in enumerate(rows[:max_agents]):
         boxes[:, j, :3], boxes[:, j, 3:] = local, size
-        valid[:, j], moving[:, j], cls[j] = live, live & (speed > MOVING_SPEED), label
+        valid[:, j], moving[:, j], cls[j], velocity[j] = live, live & (speed > MOVING_SPEED), label, velocity0
     boxes[~valid] = 0
-    return {"agent_boxes": boxes, "agent_class": cls, "agent_valid": valid, "agent_moving": moving}
+    return {"agent_boxes": boxes, "agent_class": cls, "agent_valid": valid, "agent_moving": moving,
+            "agent_velocity": velocity}
 
 
 def route_lanes(nuplan_map: maps.NuPlanMap, roadblock_ids: list[str]) -> tuple[list[str], list[str]]:
@@ -193,13 +203,17 @@ def map_context(nuplan_map: maps.NuPlanMap, frames: list[dict], h: int,
     origin = global_pose(frames[h])
     g = SCENE_GRID
     shape = (g.height, g.width)
-    drivable = _fill(shape, np.uint8, [p for name in drivable_layers for p in _proximal(nuplan_map, name, origin)[1]],
-                     origin)
+    drivable_polys = [p for name in drivable_layers for p in _proximal(nuplan_map, name, origin)[1]]
+    drivable = _fill(shape, np.uint8, drivable_polys, origin)
     intersection = _fill(shape, np.uint8, _proximal(nuplan_map, maps.INTERSECTION, origin)[1], origin)
     lane_id = np.zeros(shape, np.int16)
     lane_ids, lane_polys = _proximal(nuplan_map, maps.LANE, origin)
     for i, poly in enumerate(lane_polys):
         raster.fill_each(lane_id, [g.pixels(to_local(r, origin)) for r in raster.polygon_rings([poly])], i + 1)
+    # every lane connector near the ego, one bit each: NAVSIM's multiple-lanes test counts them beside the lanes
+    _, connectors = _proximal(nuplan_map, maps.LANE_CONNECTOR_POLYGON, origin)
+    connector_bits = raster.bit_planes(shape, [g.pixels(to_local(raster.polygon_rings([connectors[j]])[0], origin))
+                                               for j in raster.nearest_first(connectors, origin)])
     roadblocks = [str(r) for r in frames[h]["roadblock_ids"]]
     route_lane_ids, route_conn_ids = route_lanes(nuplan_map, roadblocks)
     lanes = nuplan_map.layer(maps.LANE)
@@ -208,7 +222,11 @@ def map_context(nuplan_map: maps.NuPlanMap, frames: list[dict], h: int,
     conn_polygon = {ref: conn_polys.geometry[i] for i, ref in enumerate(conn_ref)}
     on_route = [lanes.geometry[lanes.index[f]] for f in route_lane_ids] + [conn_polygon[f] for f in route_conn_ids
                                                                            if f in conn_polygon]
-    oncoming = 1 - _fill(shape, np.uint8, on_route, origin)
+    route_area = _fill(shape, np.uint8, on_route, origin)
+    oncoming = 1 - route_area
+    # the exact edges of the two areas NAVSIM tests per point (DAC corners, DDC centre)
+    drivable_sd = raster.signed_distance(drivable, g, origin, raster.boundary_index(shapely.union_all(drivable_polys)))
+    route_sd = raster.signed_distance(route_area, g, origin, raster.boundary_index(shapely.union_all(on_route)))
     # lights: on-route connectors named in any frame's traffic_lights, numbered in order of appearance
     frame_steps = range(h, min(h + HORIZON_STEPS // STEPS_PER_FRAME + 1, len(frames)))
     lit: list[str] = []
@@ -238,8 +256,9 @@ def map_context(nuplan_map: maps.NuPlanMap, frames: list[dict], h: int,
         values = [float(limits[lanes.index[f]]) for f in route_lane_ids
                   if limits[lanes.index[f]] is not None and np.isfinite(float(limits[lanes.index[f]]))]
         speed = float(np.median(values)) if values else FALLBACK_SPEED_LIMIT
-    return {"drivable": drivable.view(bool), "lane_id": lane_id, "intersection": intersection.view(bool),
-            "oncoming": oncoming.view(bool), "light_id": light_id, "light_red": light_red, "route": route,
+    return {"drivable": drivable.view(bool), "drivable_sd": drivable_sd, "lane_id": lane_id,
+            "connector_bits": connector_bits,
+            "intersection": intersection.view(bool), "oncoming": oncoming.view(bool), "route_area_sd": route_sd, "light_id": light_id, "light_red": light_red, "route": route,
             "route_valid": route_valid, "speed_limit": np.array([speed], np.float32)}
 
 

@@ -36,7 +36,7 @@ from .logs import (
 )
 from .scene import agent_tracks, ego_context, map_context
 
-READER_VERSION = 3  # bump when a feature, target or scene array read from NAVSIM changes
+READER_VERSION = 4  # bump when a feature, target or scene array read from NAVSIM changes
 # 2: targets.future_frame_bev_semantic; 3: the devkit's initial state (steering, yaw rate 0), scene.prev_scored
 
 

@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field, fields
 # 2: drivable shoulders, junction corners and stop lines, NAVSIM-calibrated scenarios;
 # 3: targets.future_frame_bev_semantic (the future frame's BEV map in the expert's future pose);
 # 4: the devkit's initial state (steering and yaw rate 0), scene.prev_scored
-WORLD_VERSION = "4"
+WORLD_VERSION = "5"
 
 SPLITS = ("train", "val", "test", "ood")
 SCENARIO_TYPES = (

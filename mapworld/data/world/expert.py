@@ -27,9 +27,11 @@ COMMANDS = ("left", "forward", "right", "unknown")
 
 
 def route_centerline(m: RoadMap, plan: Plan, ego_s: float) -> np.ndarray:
-    """Global centerline (P, 2) of the route leg the ego is on at path coordinate ``ego_s``."""
+    """Global centerline (P, 2) of the route leg the ego is on at path coordinate ``ego_s``: its lanes'
+    centerlines concatenated as PDM-Closed's ``_get_discrete_centerline`` joins baselines, each lane's last
+    vertex kept beside the next lane's first."""
     path = plan.scene.vehicles[0].path
-    return path.leg_centerline(m, path.leg_at(ego_s))
+    return np.concatenate([m.lanes[i].centerline for i in path.legs[path.leg_at(ego_s)]])
 
 
 def driving_command(centerline: np.ndarray, pose: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ import hashlib
 from dataclasses import dataclass, replace
 
 import numpy as np
+import shapely
 
 from .. import sensors
 from ..profiles import SensorProfile, get_profile
@@ -292,11 +293,16 @@ class EmbeddedWorld:
         pix = geo.rings.pixels(g, origin)
         drivable = np.zeros((g.height, g.width), np.uint8)
         raster.fill(drivable, geo.rings.select(pix, "drivable"), 1)
+        drivable_sd = raster.signed_distance(drivable, g, origin, _area_index(m, "drivable", lambda: m.drivable))
         intersection = np.zeros_like(drivable)
         raster.fill(intersection, geo.rings.select(pix, "intersections"), 1)
         lane_id = np.zeros((g.height, g.width), np.int16)
         for poly, lane in zip(geo.rings.select(pix, "lanes"), geo.lanes, strict=True):
             raster.fill(lane_id, [poly], lane + 1)
+        connectors = [lane for lane in geo.lanes_and_connectors if m.lanes[lane].is_connector]
+        polys = geo.rings.select(pix, "lanes_and_connectors", connectors)
+        connector_bits = raster.bit_planes(lane_id.shape, [polys[j] for j in raster.nearest_first(
+            [m.lane_polygons[lane] for lane in connectors], origin)])
         # oncoming: NAVSIM's "centre in no lane or connector of the route's roadblocks"
         # (pdm_scorer._calculate_ego_area); a roadblock is one road (direction) of the world
         path = plan.scene.vehicles[0].path
@@ -306,6 +312,9 @@ class EmbeddedWorld:
             pix, "lanes_and_connectors", [i for i, lane in enumerate(geo.lanes_and_connectors)
                                           if m.lanes[lane].road in route_roads]), 1)
         oncoming = 1 - on_route
+        route_lanes = [lane for lane in geo.lanes_and_connectors if m.lanes[lane].road in route_roads]
+        route_sd = raster.signed_distance(on_route, g, origin, _area_index(
+            m, ("route_area", frozenset(route_roads)), lambda: shapely.union_all([m.lane_polygons[i] for i in route_lanes])))
         # traffic lights on the route's connectors (NAVSIM scores only on-route red lights)
         light_id = np.zeros_like(drivable)
         route_conn_roads = {m.lanes[lane].road for leg in path.legs for lane in leg if m.lanes[lane].is_connector}
@@ -335,11 +344,17 @@ class EmbeddedWorld:
         out_moving &= out_valid
         out_cls = np.zeros(A, np.int64)
         out_cls[:n_a] = agents.cls[order]
+        out_velocity = np.zeros((A, 2), np.float32)  # the agents move along their heading
+        speed0 = agents.speed[K_NOW][order] * agents.valid[K_NOW][order]
+        out_velocity[:n_a] = speed0[:, None] * np.stack([np.cos(boxes[0, order, 2]), np.sin(boxes[0, order, 2])], -1)
         return {
             "drivable": drivable.view(bool),  # 0 / 1 bytes: a view, no copy
+            "drivable_sd": drivable_sd,
             "lane_id": lane_id,
+            "connector_bits": connector_bits,
             "intersection": intersection.view(bool),
             "oncoming": oncoming.view(bool),
+            "route_area_sd": route_sd,
             "light_id": light_id,
             "light_red": light_red,
             "route": route,
@@ -348,6 +363,7 @@ class EmbeddedWorld:
             "agent_class": out_cls,
             "agent_valid": out_valid,
             "agent_moving": out_moving,
+            "agent_velocity": out_velocity,
             "speed_limit": np.array([plan.intent.speed_limit], np.float32),
             "ego_state": expert.ego_state(ego, roll.v[0], roll.a[0], K_NOW),
             "ego_past": poses_to_local(ego[K_NOW - PAST_STEPS + 1:K_NOW + 1], origin).astype(np.float32),
@@ -410,9 +426,11 @@ def _local_boxes(agents: Agents, k, origin: np.ndarray) -> np.ndarray:
 
 
 def route_points(line: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``scene.route`` / ``route_valid``: a global centerline (N, 2) resampled every 1 m from 20 m
-    behind its point nearest the ego, as poses in the frame of ``origin``."""
-    from .geometry import cumulative_length, headings
+    """``scene.route`` / ``route_valid``: a global centerline (N, 2) of concatenated lane baselines resampled
+    every 1 m from 20 m behind its point nearest the ego, as poses in the frame of ``origin``; headings
+    interpolated linearly between the vertices' :func:`~.geometry.baseline_headings`, as PDM-Closed's
+    ``PDMPath`` interpolates its discrete centerline."""
+    from .geometry import baseline_headings, cumulative_length
 
     cum = cumulative_length(line)
     i = int(np.argmin(np.sum((line - origin[:2]) ** 2, axis=1)))
@@ -420,7 +438,7 @@ def route_points(line: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.n
     valid = (s >= 0) & (s <= cum[-1])
     sc = np.clip(s, 0, cum[-1])
     pts = np.stack([np.interp(sc, cum, line[:, 0]), np.interp(sc, cum, line[:, 1])], 1)
-    h = np.interp(sc, cum, np.unwrap(headings(line)))
+    h = np.interp(sc, cum, np.unwrap(baseline_headings(line)))
     local = poses_to_local(np.concatenate([pts, h[:, None]], 1), origin).astype(np.float32)
     local[~valid] = 0
     return local, valid
@@ -432,6 +450,14 @@ class MapGeometry:
     lanes: list[int]  # lane ids of the "lanes" rings
     lit_connectors: list[int]  # connector ids of the "lit_connectors" rings
     lanes_and_connectors: list[int]  # lane ids of the "lanes_and_connectors" rings
+
+
+def _area_index(m, key, area):
+    """:func:`raster.boundary_index` of a map area (``area()`` builds it), once per map and key."""
+    key = ("area_index", key)
+    if key not in m.derived:
+        m.derived[key] = raster.boundary_index(area())
+    return m.derived[key]
 
 
 def _map_rings(m) -> MapGeometry:

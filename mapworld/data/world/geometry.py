@@ -40,6 +40,19 @@ def headings(points: np.ndarray) -> np.ndarray:
     return np.arctan2(d[:, 1], d[:, 0])
 
 
+def baseline_headings(points: np.ndarray) -> np.ndarray:
+    """Heading of each vertex of concatenated lane baselines (P, 2) toward its successor, as nuPlan's
+    ``compute_linestring_heading`` gives each baseline's ``discrete_path``: a vertex that coincides with
+    its successor (a lane's end, beside the next lane's start) and the last vertex take the heading of
+    the segment before them (PDM-Closed's ``_get_discrete_centerline`` concatenates the baselines)."""
+    d = np.diff(points, axis=0)
+    forward = np.arctan2(d[:, 1], d[:, 0])
+    h = np.append(forward, forward[-1])
+    joint = np.flatnonzero(np.hypot(d[:, 0], d[:, 1]) == 0.0)
+    h[joint] = np.where(joint > 0, h[np.maximum(joint - 1, 0)], h[joint])
+    return h
+
+
 def curvature(points: np.ndarray) -> np.ndarray:
     """Signed curvature (1/m) at each vertex of a uniformly sampled (P, 2) polyline."""
     h = np.unwrap(headings(points))

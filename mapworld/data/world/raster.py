@@ -145,3 +145,96 @@ def fill_boxes(canvas: np.ndarray, grid: Grid, boxes_local: np.ndarray, value) -
 def polylines(canvas: np.ndarray, lines: list[np.ndarray], value, thickness: int) -> None:
     if lines:
         cv2.polylines(canvas, lines, False, value, thickness=thickness, lineType=cv2.LINE_8, shift=_SHIFT)
+
+
+SD_CLIP = 0.5  # m: signed distances are exact up to this far from an edge (two cells), clipped beyond
+
+
+def boundary_index(area) -> tuple[np.ndarray, object]:
+    """What :func:`signed_distance` needs of a shapely area (global frame): its boundary's segments (N, 2, 2),
+    cut to at most 2 m, and the prepared area; build it once per map object and reuse it."""
+    area = shapely.make_valid(area) if not area.is_valid else area
+    rings = [np.asarray(ring.coords)[:, :2] for poly in getattr(area, "geoms", [area]) if poly.geom_type == "Polygon"
+             for ring in (poly.exterior, *poly.interiors)]
+    pieces = []
+    for ring in rings:
+        start, end = ring[:-1], ring[1:]
+        n = np.maximum(np.ceil(np.hypot(*(end - start).T) / 2.0), 1).astype(int)
+        seg = np.repeat(np.arange(len(start)), n)
+        k = np.arange(len(seg)) - np.repeat(np.cumsum(n) - n, n)
+        f0, f1 = (k / n[seg])[:, None], ((k + 1) / n[seg])[:, None]
+        d = end[seg] - start[seg]
+        pieces.append(np.stack([start[seg] + f0 * d, start[seg] + f1 * d], 1))
+    shapely.prepare(area)
+    return (np.concatenate(pieces) if pieces else np.zeros((0, 2, 2))), area
+
+
+def signed_distance(coarse: np.ndarray, grid: Grid, origin: np.ndarray, index: tuple, clip: float = SD_CLIP
+                    ) -> np.ndarray:
+    """float16 (H, W) signed distance (m) from each cell centre of ``grid`` (frame of ``origin``) to the
+    boundary of an area, positive inside, clipped to +-``clip``.
+
+    Cells within ``clip`` of a boundary segment get the exact distance and the exact side
+    (``shapely.contains_xy``); the others +-``clip`` from ``coarse``, the area painted by :func:`fill`
+    (right farther than a cell from an edge). Interpolated bilinearly (``metrics.areas.lookup_bilinear``)
+    the sign is exact on straight edges, where NAVSIM's polygon tests and a 0.25 m raster disagree."""
+    segments, area = index
+    out = np.where(coarse.astype(bool), clip, -clip).astype(np.float16)
+    if not len(segments):
+        return out
+    c, s = np.cos(origin[2]), np.sin(origin[2])
+    rel = segments - origin[:2]
+    local = np.stack([c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]], -1)
+    idx = np.stack([(local[..., 0] - grid.x0) / grid.res - 0.5, (local[..., 1] - grid.y0) / grid.res - 0.5], -1)
+    reach = clip / grid.res
+    lo = np.floor(idx.min(1) - reach).astype(int)
+    hi = np.ceil(idx.max(1) + reach).astype(int)
+    lo = np.maximum(lo, 0)
+    hi = np.minimum(hi, [grid.height - 1, grid.width - 1])
+    keep = (hi >= lo).all(1)
+    idx, lo, hi = idx[keep], lo[keep], hi[keep]
+    if not len(idx):
+        return out
+    nr, nc = hi[:, 0] - lo[:, 0] + 1, hi[:, 1] - lo[:, 1] + 1
+    seg = np.repeat(np.arange(len(idx)), nr * nc)
+    k = np.arange(len(seg)) - np.repeat(np.cumsum(nr * nc) - nr * nc, nr * nc)
+    rows, cols = lo[seg, 0] + k // nc[seg], lo[seg, 1] + k % nc[seg]
+    a, d = idx[seg, 0], idx[seg, 1] - idx[seg, 0]
+    p = np.stack([rows, cols], -1) - a
+    t = np.clip((p * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12), 0.0, 1.0)
+    dist = np.hypot(*(p - t[:, None] * d).T) * grid.res
+    near = dist < clip
+    flat = rows[near] * grid.width + cols[near]
+    best = np.full(grid.height * grid.width, np.inf)
+    np.minimum.at(best, flat, dist[near])
+    cells = np.flatnonzero(np.isfinite(best))
+    r, q = cells // grid.width, cells % grid.width
+    x, y = grid.x0 + (r + 0.5) * grid.res, grid.y0 + (q + 0.5) * grid.res
+    inside = shapely.contains_xy(area, origin[0] + c * x - s * y, origin[1] + s * x + c * y)
+    out[r, q] = np.where(inside, 1.0, -1.0) * best[cells]
+    return out
+
+
+MAX_CONNECTOR_BITS = 63  # int64 bit planes, the sign bit unused
+
+
+def nearest_first(polys, origin: np.ndarray) -> list[int]:
+    """Indices of shapely ``polys`` (global frame) by distance to ``origin``'s position, nearest first
+    (ties by index), at most :data:`MAX_CONNECTOR_BITS`."""
+    if not len(polys):
+        return []
+    distance = shapely.distance(np.asarray(polys, dtype=object), shapely.Point(float(origin[0]), float(origin[1])))
+    return list(np.argsort(distance, kind="stable")[:MAX_CONNECTOR_BITS])
+
+
+def bit_planes(shape: tuple[int, int], polys: list[np.ndarray]) -> np.ndarray:
+    """int64 raster with bit j set on the cells :func:`fill` paints for polygon j (cv2 pixel points from
+    :meth:`Grid.pixels`, at most :data:`MAX_CONNECTOR_BITS`): membership of overlapping polygons, which one
+    id per cell cannot hold."""
+    out = np.zeros(shape, np.int64)
+    mask = np.zeros(shape, np.uint8)
+    for j, poly in enumerate(polys[:MAX_CONNECTOR_BITS]):
+        mask[:] = 0
+        cv2.fillPoly(mask, [poly], 1, lineType=cv2.LINE_8, shift=_SHIFT)
+        out[mask.view(bool)] |= np.int64(1) << j
+    return out
