@@ -50,7 +50,6 @@ OBSERVATION_RESOLUTION = 2  # steps per occupancy map
 LEAD_UPDATE = 2  # steps between leading-agent searches
 HORIZON_S = 5.0  # the planner's trajectory sampling (4 s proposals + 1 s), which sizes the corridor
 FAR = 1e6
-_DEBUG = None
 
 
 def _nearest(mask: torch.Tensor, distance: torch.Tensor, cap: int) -> torch.Tensor:
@@ -249,8 +248,6 @@ def idm_references(scene: dict, initial_state: torch.Tensor, obs: dict | None = 
                     torch.where(found, x + torch.where(found, nearest, torch.zeros_like(nearest)), cum[:, -1:].expand_as(x)),
                     torch.where(found & ~use_light, projected, torch.zeros_like(projected)),
                     torch.where(found, torch.zeros_like(x), torch.full_like(x, EGO_LENGTH / 2))], -1)
-            if _DEBUG is not None:
-                _DEBUG.append((offset, k, lead.clone(), x.clone(), v.clone()))
             s_star = IDM["min_gap"] + v * IDM["headway"] + v * (v - lead[..., 1]) / sqrt_ab
             s_alpha = torch.clamp(lead[..., 0] - x - lead[..., 2], min=IDM["min_gap"])
             accel = IDM["a_max"] * (1 - (v / target) ** IDM["exponent"] - (s_star / s_alpha) ** 2)
