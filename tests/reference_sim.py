@@ -40,9 +40,13 @@ def fit(poses, jerk=1e-4, curv=1e-2):
         A[2 * i, 0], A[2 * i + 1, 0] = c * DT, s * DT
         for j in range(1, i + 1):
             A[2 * i, j], A[2 * i + 1, j] = c * DT * DT, s * DT * DT
-    R = np.zeros((m - 2, m))
-    for k in range(m - 2):
-        R[k, k + 1], R[k, k + 2] = -1.0, 1.0
+    # navsim's _make_banded_difference_matrix(n): B[:, 1:] = I, then B[:, :-1] = -I, which overwrites all
+    # of the first assignment but its last column; R = [0 | B]
+    n = m - 2
+    banded = np.zeros((n, n + 1))
+    banded[:, 1:] = np.eye(n)
+    banded[:, :-1] = -np.eye(n)
+    R = np.hstack([np.zeros((n, 1)), banded])
     x = np.linalg.pinv(A.T @ A + jerk * R.T @ R) @ A.T @ y
     v = [x[0]]
     for a in x[1:]:

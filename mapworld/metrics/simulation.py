@@ -75,6 +75,18 @@ def _spd_solve(matrix: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
     return out
 
 
+def penalty_matrix(m: int, dtype=torch.float64, device=None) -> torch.Tensor:
+    """The "jerk" regulariser (m - 2, m) of navsim's ``_fit_initial_velocity_and_acceleration_profile`` over
+    [v_0, a_0, ..., a_{m-2}], as its code builds it: ``_make_banded_difference_matrix`` writes +I on the
+    superdiagonal, then -I over the first columns, which zeroes all but the last +1; so it penalises the
+    accelerations a_0 .. a_{m-3} themselves and only the last jerk a_{m-2} - a_{m-3}."""
+    D = torch.zeros(m - 2, m, dtype=dtype, device=device)
+    idx = torch.arange(m - 2, device=device)
+    D[idx, idx + 1] = -1
+    D[m - 3, m - 1] = 1
+    return D
+
+
 def fit_velocity_curvature(poses: torch.Tensor, dt: float = DT, jerk_penalty: float = 1e-4,
                            curvature_rate_penalty: float = 1e-2, initial_curvature_penalty: float = 1e-10):
     """Velocity and curvature profiles (B, N - 1) of a pose sequence (B, N, 3) by regularised least squares."""
@@ -90,10 +102,7 @@ def fit_velocity_curvature(poses: torch.Tensor, dt: float = DT, jerk_penalty: fl
     coef = lower * dt**2
     coef[:, 0] = dt
     A = (direction[:, :, None, :] * coef[None, :, :, None]).permute(0, 1, 3, 2).reshape(b, 2 * m, m)
-    D = torch.zeros(m - 2, m, dtype=poses.dtype, device=poses.device)  # jerk: a_{k+1} - a_k
-    idx = torch.arange(m - 2, device=poses.device)
-    D[idx, idx + 1] = -1
-    D[idx, idx + 2] = 1
+    D = penalty_matrix(m, poses.dtype, poses.device)
     At = A.transpose(1, 2)
     # NAVSIM applies np.linalg.pinv; the regularised normal matrices are symmetric positive
     # definite (smallest eigenvalue >= the initial-curvature penalty), where pinv equals the
