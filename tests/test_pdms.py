@@ -4,7 +4,7 @@ import math
 
 import pytest
 import torch
-from helpers import edges_from_masks, hand_scene
+from helpers import drive, edges_from_masks, hand_scene
 
 from mapworld.data.world.generator import SCENE_GRID
 from mapworld.metrics.pdm_closed import pdm_closed
@@ -277,3 +277,21 @@ def test_a_scene_without_a_needed_field_names_it():
     del scene["agent_boxes"]
     with pytest.raises(MissingSceneField, match=r"scene\.agent_boxes"):
         _score(_plan(), scene, epdms=False)
+
+
+def test_history_comfort_leaves_out_the_past_state_at_minus_0p1_s():
+    """navsim v2's ``_calculate_history_comfort`` samples the past at ``np.arange(start, end, 0.1)[:-1]``: the
+    state 0.1 s before t = 0 is not part of the tested sequence, so a spike there alone cannot break HC,
+    while the same spike 0.2 s before t = 0 does."""
+    from mapworld.metrics.comfort import history_comfort
+
+    states = drive(10.0)
+    past = torch.zeros(1, 15, 11, dtype=torch.float64)
+    past[0, :, 0] = 10.0 * (torch.arange(15) - 15) * 0.1
+    past[0, :, 3] = 10.0
+    assert history_comfort(states, past)[0] == 1.0
+    spike_last, spike_before = past.clone(), past.clone()
+    spike_last[0, -1, 5] = 30.0  # at -0.1 s
+    spike_before[0, -2, 5] = 30.0  # at -0.2 s
+    assert history_comfort(states, spike_last)[0] == 1.0
+    assert history_comfort(states, spike_before)[0] == 0.0

@@ -144,12 +144,15 @@ def centre_accelerations(states: np.ndarray, rear_axle_to_centre: float | None =
 
 
 def history_comfort(states, past_states) -> np.ndarray:
-    """NAVSIM v2's HC (B,): the comfort test on 15 past states (B, 15, 11) + 41 simulated states.
+    """NAVSIM v2's HC (B,): the comfort test on the past states (B, 15, 11) at -1.5 ... -0.1 s but the
+    last + the 41 simulated states, as if 0.1 s apart.
 
-    Longitudinal and lateral accelerations at the box centre, the jerk from the rear-axle
-    acceleration magnitude (``pdm_comfort_metrics`` of NAVSIM v2), 0.1 s steps.
+    navsim's ``PDMScorer._calculate_history_comfort`` samples the past at ``np.arange(start, end, 0.1)[:-1]``,
+    which leaves out the state at -0.1 s (``arange`` already stops before t = 0), and pads the simulated
+    states right after the one at -0.2 s. Longitudinal and lateral accelerations at the box centre, the
+    jerk from the rear-axle acceleration magnitude (``pdm_comfort_metrics`` of NAVSIM v2), 0.1 s steps.
     """
-    x = np.concatenate([_numpy(past_states), _numpy(states)], axis=-2)
+    x = np.concatenate([_numpy(past_states)[..., :-1, :], _numpy(states)], axis=-2)
     magnitude = np.hypot(x[..., 5], x[..., 6])
     return comfort_checks(x[..., 2], centre_accelerations(x), 0.1, magnitude).all(-1).astype(np.float64)
 

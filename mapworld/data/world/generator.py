@@ -245,6 +245,15 @@ class EmbeddedWorld:
         moved.points = rigid_poses(_as_poses(geo.rings.points), self.global_frame)[:, :2]
         return replace(geo, rings=moved)
 
+    def _in_map_frame(self, pose: np.ndarray) -> np.ndarray:
+        """A pose of the (moved) world in the frame the map was drawn in (the inverse of ``global_frame``)."""
+        if self.global_frame is None:
+            return pose
+        theta, tx, ty = self.global_frame
+        c, s = np.cos(theta), np.sin(theta)
+        x, y = pose[0] - tx, pose[1] - ty
+        return np.array([c * x + s * y, -s * x + c * y, wrap_angle(pose[2] - theta)])
+
     def _route_line(self, m, plan: Plan, s: float) -> np.ndarray:
         line = expert.route_centerline(m, plan, s)
         if self.global_frame is None:
@@ -293,7 +302,8 @@ class EmbeddedWorld:
         pix = geo.rings.pixels(g, origin)
         drivable = np.zeros((g.height, g.width), np.uint8)
         raster.fill(drivable, geo.rings.select(pix, "drivable"), 1)
-        drivable_sd = raster.signed_distance(drivable, g, origin, _area_index(m, "drivable", lambda: m.drivable))
+        map_origin = self._in_map_frame(origin)  # the areas' exact edges are indexed once, in the map's frame
+        drivable_sd = raster.signed_distance(drivable, g, map_origin, _area_index(m, "drivable", lambda: m.drivable))
         intersection = np.zeros_like(drivable)
         raster.fill(intersection, geo.rings.select(pix, "intersections"), 1)
         lane_id = np.zeros((g.height, g.width), np.int16)
@@ -302,7 +312,7 @@ class EmbeddedWorld:
         connectors = [lane for lane in geo.lanes_and_connectors if m.lanes[lane].is_connector]
         polys = geo.rings.select(pix, "lanes_and_connectors", connectors)
         connector_bits = raster.bit_planes(lane_id.shape, [polys[j] for j in raster.nearest_first(
-            [m.lane_polygons[lane] for lane in connectors], origin)])
+            [m.lane_polygons[lane] for lane in connectors], map_origin)])
         # oncoming: NAVSIM's "centre in no lane or connector of the route's roadblocks"
         # (pdm_scorer._calculate_ego_area); a roadblock is one road (direction) of the world
         path = plan.scene.vehicles[0].path
@@ -313,7 +323,7 @@ class EmbeddedWorld:
                                           if m.lanes[lane].road in route_roads]), 1)
         oncoming = 1 - on_route
         route_lanes = [lane for lane in geo.lanes_and_connectors if m.lanes[lane].road in route_roads]
-        route_sd = raster.signed_distance(on_route, g, origin, _area_index(
+        route_sd = raster.signed_distance(on_route, g, map_origin, _area_index(
             m, ("route_area", frozenset(route_roads)), lambda: shapely.union_all([m.lane_polygons[i] for i in route_lanes])))
         # traffic lights on the route's connectors (NAVSIM scores only on-route red lights)
         light_id = np.zeros_like(drivable)
