@@ -29,6 +29,7 @@ def _scene(agents=(), speed=10.0, human=None):
     x = torch.arange(200, dtype=torch.float32) - 20.0
     scene["route"] = torch.stack([x, torch.zeros_like(x), torch.zeros_like(x)], -1)[None]
     scene["route_valid"] = torch.ones(1, 200, dtype=torch.bool)
+    scene["route_vertex_s"] = torch.cat([torch.arange(200.0), torch.full((56,), 1e6)])[None]  # a vertex a metre
     scene["speed_limit"] = torch.tensor([[speed]])
     state = torch.zeros(1, 11)
     state[0, 3] = speed

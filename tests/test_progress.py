@@ -14,6 +14,7 @@ def _with_route(scene, y=-1.75):
     x = torch.arange(200, dtype=torch.float32) - 20.0
     scene["route"] = torch.stack([x, torch.full_like(x, y), torch.zeros_like(x)], -1)[None]
     scene["route_valid"] = torch.ones(1, 200, dtype=torch.bool)
+    scene["route_vertex_s"] = torch.cat([torch.arange(200.0), torch.full((56,), 1e6)])[None]  # a vertex a metre
     return scene
 
 

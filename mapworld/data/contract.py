@@ -115,6 +115,8 @@ SPEC: tuple[Key, ...] = (
     Key("scene", "light_red", ("L", "T"), "bool", "always", "light id - 1 is red at 10 Hz step (0 .. 5 s)"),
     Key("scene", "route", ("P", 3), "float32", "always", "route centerline (x, y, heading) every 1 m from 20 m behind"),
     Key("scene", "route_valid", ("P",), "bool", "always", "valid route points"),
+    Key("scene", "route_vertex_s", (256,), "float32", "always",
+        "arclength (m) along scene.route of the centerline's own vertices, 1e6 padded (PDM-Closed's corridor)"),
     Key("scene", "agent_boxes", ("T", "A", 5), "float32", "always", "agent boxes x, y, heading, length, width"),
     Key("scene", "agent_class", ("A",), "int64", "always",
         "0 none, 1 vehicle, 2 pedestrian, 3 bicycle, 4 cone, 5 barrier, 6 czone sign, 7 generic object"),

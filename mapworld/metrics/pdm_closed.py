@@ -14,10 +14,10 @@ observed at t = 0 only:
   decel_max 3 m/s^2, acceleration exponent 10, the acceleration clipped to [-decel_max, a_max],
   explicit Euler at 0.1 s). The leading object is searched every second step (``leading_agent_
   update_rate=2``; at odd steps the previous row is kept, at step 1 the zero row the generator
-  starts from) among the objects that meet the corridor ahead (the path over the fastest policy's
-  5 s, buffered by half the ego width) and whose centroid projects ahead of the ego; the nearest
-  by footprint distance, its speed projected on the ego heading (0 for static objects and red
-  lights). Poses lie on the path at the IDM progress (the t = 0 pose is the ego's projection);
+  starts from) among the objects that meet the corridor ahead (the path's vertices over the fastest
+  policy's 5 s, ``scene.route_vertex_s``, buffered by half the ego width with square caps) and whose
+  centroid projects ahead of the ego; the nearest by footprint distance, its speed projected on the
+  ego heading (0 for static objects and red lights). Poses lie on the path at the IDM progress (the t = 0 pose is the ego's projection);
 * **selection** (``abstract_pdm_closed_planner.py``): the 15 proposals are simulated from the ego
   state and scored against that observation by the version's scorer without history (v1 PDMS;
   v2 EPDMS without EC, ``_aggregate_pdm_scores``); the first best is kept.
@@ -34,6 +34,7 @@ import math
 
 import torch
 
+from ..data.world.generator import NO_VERTEX
 from ..data.world.geometry import box_corners
 from ..data.world.scenarios import EGO_CENTER_SHIFT, EGO_FRONT, EGO_LENGTH, EGO_REAR, EGO_WIDTH
 from .areas import ego_points, lookup
@@ -210,15 +211,22 @@ def idm_references(scene: dict, initial_state: torch.Tensor, obs: dict | None = 
         path, cum = _path(route, valid, offset)
         ego_s = project_signed(initial_state[:, None, :2], path, valid)[0][:, 0]  # (B,)
         reach = ego_s + target[:, -1] * HORIZON_S
+        # PDMPath.substring(ego, reach) keeps the path's own vertices in that range (exact ends only with
+        # fewer than two), then the square-capped buffer adds half the ego width at both ends
+        vertex = _remap(scene["route_vertex_s"].to(route.dtype).clamp(max=cum.shape[1]), centre_cum, cum)
+        between = (scene["route_vertex_s"] < NO_VERTEX / 2) & (vertex >= ego_s[:, None]) & (vertex <= reach[:, None])
+        two = between.sum(1) >= 2
+        start = torch.where(two, torch.where(between, vertex, torch.full_like(vertex, math.inf)).min(1).values, ego_s)
+        end = torch.where(two, torch.where(between, vertex, torch.full_like(vertex, -math.inf)).max(1).values, reach)
         # the corridor test: corners and centre within half the ego width of the path ahead
         centroid_s = _remap(along_c, centre_cum, cum).reshape(b, len(steps), a)  # (B, S, A)
         lateral = (lateral_c - offset).reshape(b, len(steps), a)
         half = EGO_WIDTH / 2
-        within = (centroid_s + extent_lon >= ego_s[:, None, None] - half) & (
-            centroid_s - extent_lon <= reach[:, None, None] + half)
+        within = (centroid_s + extent_lon >= start[:, None, None] - half) & (
+            centroid_s - extent_lon <= end[:, None, None] + half)
         in_corridor = (lateral.abs() - extent_lat <= half) & within & obs["kept"][:, None] & ~collided[:, None]
         red_start, red_end, red_centre = _red_connectors(scene, path, cum, valid)
-        red_in = (red_start < reach[:, None] + half) & (red_end > ego_s[:, None] - half)
+        red_in = (red_start < end[:, None] + half) & (red_end > start[:, None] - half)
         red_in &= ~((ego_s[:, None] - EGO_REAR >= red_start) & (ego_s[:, None] + EGO_FRONT <= red_end))  # ego inside
         x = ego_s[:, None].repeat(1, n_long)  # (B, 5) progress
         v = initial_state[:, 3:4].repeat(1, n_long)

@@ -44,8 +44,8 @@ NUM_POSES = 8
 SCORER_VERSION = 3
 MAX_SCORED_MODES = 6
 SCORE_KEYS = V1_KEYS + V2_KEYS
-PDMS_FIELDS = ("drivable_sd", "lane_id", "connector_bits", "intersection", "route_area_sd", "light_id", "light_red", "route", "route_valid",
-               "agent_boxes", "agent_class", "agent_valid", "agent_moving", "agent_velocity",
+PDMS_FIELDS = ("drivable_sd", "lane_id", "connector_bits", "intersection", "route_area_sd", "light_id", "light_red",
+               "route", "route_valid", "route_vertex_s", "agent_boxes", "agent_class", "agent_valid", "agent_moving", "agent_velocity",
                "speed_limit", "ego_state")
 EPDMS_FIELDS = {"ego_past_states": "history comfort (HC)", "expert_future": "the human filter",
                 "prev_scored": "extended comfort (EC)"}

@@ -25,7 +25,16 @@ import numpy as np
 import shapely
 
 from ..world import expert, raster
-from ..world.generator import AGENT_CLASSES, HORIZON_STEPS, MAX_LIGHTS, PAST_STEPS, SCENE_GRID, route_points
+from ..world.generator import (
+    AGENT_CLASSES,
+    HORIZON_STEPS,
+    MAX_LIGHTS,
+    NO_VERTEX,
+    PAST_STEPS,
+    ROUTE_VERTICES,
+    SCENE_GRID,
+    route_points,
+)
 from ..world.geometry import poses_to_local, to_local, wrap_angle
 from . import maps
 from .features import annotation_boxes, boxes_to_global
@@ -248,8 +257,9 @@ def map_context(nuplan_map: maps.NuPlanMap, frames: list[dict], h: int,
     line = route_centerline(nuplan_map, roadblocks, origin, (route_lane_ids, route_conn_ids))
     if line is None:
         route, route_valid = np.zeros((200, 3), np.float32), np.zeros(200, bool)
+        route_vertex_s = np.full(ROUTE_VERTICES, NO_VERTEX, np.float32)
     else:
-        route, route_valid = route_points(line, origin)
+        route, route_valid, route_vertex_s = route_points(line, origin)
     limits = lanes.columns.get("speed_limit_mps")
     speed = FALLBACK_SPEED_LIMIT
     if limits is not None and route_lane_ids:
@@ -259,7 +269,7 @@ def map_context(nuplan_map: maps.NuPlanMap, frames: list[dict], h: int,
     return {"drivable": drivable.view(bool), "drivable_sd": drivable_sd, "lane_id": lane_id,
             "connector_bits": connector_bits,
             "intersection": intersection.view(bool), "oncoming": oncoming.view(bool), "route_area_sd": route_sd, "light_id": light_id, "light_red": light_red, "route": route,
-            "route_valid": route_valid, "speed_limit": np.array([speed], np.float32)}
+            "route_valid": route_valid, "route_vertex_s": route_vertex_s, "speed_limit": np.array([speed], np.float32)}
 
 
 def ego_context(frames: list[dict], h: int, first: int) -> dict[str, np.ndarray]:

@@ -36,6 +36,8 @@ HORIZON_STEPS = 51  # scene arrays at 10 Hz over 0 .. 5 s
 PAST_STEPS = 16  # ego past at 10 Hz: -1.5 .. 0 s
 MAX_LIGHTS = 8
 ROUTE_POINTS = 200  # route centerline at 1 m, from 20 m behind the ego
+ROUTE_VERTICES = 256  # arclengths of the centerline's own vertices kept (PDM-Closed's corridor ends at them)
+NO_VERTEX = 1e6  # padding of scene.route_vertex_s
 SCENE_GRID = raster.Grid(x0=-24.0, y0=-56.0, height=512, width=448, res=0.25)
 
 # agent classes in scene arrays (0 = padding), NAVSIM's annotation names
@@ -337,7 +339,7 @@ class EmbeddedWorld:
         light_red[:n] = states[1:n + 1] == 2
         # route centerline from 20 m behind the ego
         line = self._route_line(m, plan, float(roll.s[0, K_NOW]))
-        route, route_valid = route_points(line, origin)
+        route, route_valid, route_vertex_s = route_points(line, origin)
         # agents: the max_agents nearest at t = 0
         A = self.config.max_agents
         boxes = _local_boxes(agents, slice(K_NOW, K_NOW + HORIZON_STEPS), origin)  # (51, N, 5)
@@ -369,6 +371,7 @@ class EmbeddedWorld:
             "light_red": light_red,
             "route": route,
             "route_valid": route_valid,
+            "route_vertex_s": route_vertex_s,
             "agent_boxes": out_boxes,
             "agent_class": out_cls,
             "agent_valid": out_valid,
@@ -435,11 +438,12 @@ def _local_boxes(agents: Agents, k, origin: np.ndarray) -> np.ndarray:
     return np.concatenate([to_local(b[..., :2], origin), wrap_angle(b[..., 2:3] - origin[2]), b[..., 3:5]], -1)
 
 
-def route_points(line: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def route_points(line: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``scene.route`` / ``route_valid``: a global centerline (N, 2) of concatenated lane baselines resampled
     every 1 m from 20 m behind its point nearest the ego, as poses in the frame of ``origin``; headings
     interpolated linearly between the vertices' :func:`~.geometry.baseline_headings`, as PDM-Closed's
-    ``PDMPath`` interpolates its discrete centerline."""
+    ``PDMPath`` interpolates its discrete centerline. Also ``scene.route_vertex_s``: the arclengths along
+    ``scene.route`` of the line's vertices (:data:`NO_VERTEX` padded), where ``PDMPath.substring`` cuts."""
     from .geometry import baseline_headings, cumulative_length
 
     cum = cumulative_length(line)
@@ -451,7 +455,11 @@ def route_points(line: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.n
     h = np.interp(sc, cum, np.unwrap(baseline_headings(line)))
     local = poses_to_local(np.concatenate([pts, h[:, None]], 1), origin).astype(np.float32)
     local[~valid] = 0
-    return local, valid
+    at = np.unique(cum - s[0])
+    at = at[(at >= 0) & (at <= ROUTE_POINTS - 1)][:ROUTE_VERTICES]
+    vertex_s = np.full(ROUTE_VERTICES, NO_VERTEX, np.float32)
+    vertex_s[:len(at)] = at
+    return local, valid, vertex_s
 
 
 @dataclass
