@@ -77,7 +77,8 @@ def _bench(args: argparse.Namespace) -> None:
                                                     args.maps_root or os.path.join(args.root, "maps"), args.logs, work,
                                                     n=args.n, tokens=tokens if os.path.isfile(tokens) else None))
         else:
-            print_result(cross_check(args.root, args.python, args.navsim_v1, args.navsim_v2, args.nuplan, work))
+            print_result(cross_check(args.root, args.python, args.navsim_v1, args.navsim_v2, args.nuplan, work,
+                                     world_seed=args.world_seed))
     elif args.what in ("confidence", "world-model-target"):
         from .bench_map_world import bench_confidence, bench_world_model_target
 
@@ -403,6 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--from-cache", metavar="DIR", help="read rate of a feature cache instead")
     b.add_argument("--breakdown", action="store_true", help="milliseconds per stage of sample generation")
     b.add_argument("--root", help="navsim-official: an export of mapworld data export-navsim")
+    b.add_argument("--world-seed", type=int, default=None,
+                   help="navsim-official: the export's --seed; also scores the world's own samples (WorldSource)")
     b.add_argument("--python", help="navsim-official: the devkit environment's interpreter (numpy 1.23)")
     b.add_argument("--navsim-v1", help="navsim-official: a navsim v1.1 checkout (0811876c)")
     b.add_argument("--navsim-v2", help="navsim-official: a navsim v2.2 checkout (0a380a90)")

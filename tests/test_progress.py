@@ -91,3 +91,21 @@ def test_v1_comfort_smooths_over_the_whole_horizon_as_navsim_v1():
     assert comfort_score(states).tolist() == [1.0]
     v2_windows = dict(zip(CHECK_NAMES, comfort_checks(states[..., 2], states[..., 5:7], 0.1)[0], strict=True))
     assert not v2_windows["lon_jerk"] and all(v for k, v in v2_windows.items() if k != "lon_jerk")
+
+
+def test_lane_keeping_count_equals_navsims_step_loop():
+    """navsim v2's ``_calculate_lane_keeping`` counts step by step: +1 off the centerline, reset on it,
+    junction steps skipped; the cumulative-sum form gives the same verdict on random sequences."""
+    from mapworld.metrics.progress import LANE_KEEPING_STEPS, lane_keeping_fails
+
+    gen = torch.Generator().manual_seed(0)
+    for p_off in (0.5, 0.8, 0.95):
+        exceed = torch.rand(3000, 41, generator=gen) < p_off
+        junction = torch.rand(3000, 41, generator=gen) < 0.3
+        count = torch.zeros(3000, dtype=torch.long)
+        failed = torch.zeros(3000, dtype=torch.bool)
+        for t in range(41):
+            count = torch.where(junction[:, t], count, torch.where(exceed[:, t], count + 1, torch.zeros_like(count)))
+            failed |= count >= LANE_KEEPING_STEPS
+        assert torch.equal(lane_keeping_fails(exceed, junction), failed)
+        assert 0 < failed.sum() or p_off < 0.9

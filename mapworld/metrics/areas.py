@@ -71,20 +71,22 @@ def footprint_probe(corners: torch.Tensor, centre: torch.Tensor, spacing: float 
     return torch.cat([*points, centre[..., None, :]], dim=-2)
 
 
-def lookup(raster: torch.Tensor, points: torch.Tensor, outside=0) -> torch.Tensor:
+def lookup(raster: torch.Tensor, points: torch.Tensor, outside=0, raster_of_row: torch.Tensor | None = None
+           ) -> torch.Tensor:
     """Values of per-scene rasters (S, H, W) at ego-frame points (B, ..., 2); ``outside`` off the grid.
 
     ``B`` may be a multiple n of ``S``: rows then share rasters as ``repeat_interleave(n)``
-    would lay them out (see :func:`mapworld.metrics.pdms.expand`), without copying them.
+    would lay them out (see :func:`mapworld.metrics.pdms.expand`), without copying them;
+    ``raster_of_row`` (B,) names each row's raster instead.
     """
     g = SCENE_GRID
     b, scenes = points.shape[0], raster.shape[0]
-    if b % scenes:
+    if raster_of_row is None and b % scenes:
         raise ValueError(f"lookup: {b} rows of points for {scenes} rasters")
     row = torch.floor((points[..., 0] - g.x0) / g.res).long()
     col = torch.floor((points[..., 1] - g.y0) / g.res).long()
     inside = (row >= 0) & (row < g.height) & (col >= 0) & (col < g.width)
-    scene_of_row = torch.arange(b, device=points.device) // (b // scenes)
+    scene_of_row = torch.arange(b, device=points.device) // (b // scenes) if raster_of_row is None else raster_of_row
     cell = row.clamp(0, g.height - 1) * g.width + col.clamp(0, g.width - 1)
     idx = (scene_of_row.reshape(b, *[1] * (cell.ndim - 1)) * (g.height * g.width) + cell).reshape(-1)
     values = raster.reshape(-1)[idx].reshape(points.shape[:-1])
@@ -131,17 +133,22 @@ def ego_areas(states: torch.Tensor, scene: dict) -> EgoAreas:
     held = bits[..., 0] & bits[..., 1] & bits[..., 2] & bits[..., 3]
     one_lane_holds_all = (lanes[..., 0] != 0) & (lanes == lanes[..., :1]).all(-1)
     two_or_more = (distinct >= 2) | ((distinct == 1) & (touched != 0)) | ((touched & (touched - 1)) != 0)
-    probe = footprint_probe(corners, centre)
-    light = lookup(scene["light_id"], probe, outside=0).long()  # (B, T, K)
     t = states.shape[1]
     red_table = scene["light_red"][:, :, :t]  # (B, L, T)
-    red_at = torch.gather(red_table.transpose(1, 2), 2, (light - 1).clamp(min=0))  # (B, T, K)
+    on_red = torch.zeros(states.shape[:2], dtype=torch.bool, device=states.device)
+    rows = torch.nonzero(red_table.flatten(1).any(-1))[:, 0]  # only where a light is red at all (the probe's cost)
+    if len(rows):
+        probe = footprint_probe(corners[rows], centre[rows])
+        per_raster = states.shape[0] // scene["light_id"].shape[0]
+        light = lookup(scene["light_id"], probe, outside=0, raster_of_row=rows // per_raster).long()  # (R, T, K)
+        red_at = torch.gather(red_table[rows].transpose(1, 2), 2, (light - 1).clamp(min=0))  # (R, T, K)
+        on_red[rows] = ((light > 0) & red_at).any(-1)
     return EgoAreas(
         non_drivable=~drivable.all(-1),
         multiple_lanes=two_or_more & ~one_lane_holds_all & (held == 0),
         oncoming=lookup_bilinear(scene["route_area_sd"], centre, outside=-1.0) <= 0,
         in_intersection=lookup(scene["intersection"], centre, outside=False),
-        on_red_light=((light > 0) & red_at).any(-1),
+        on_red_light=on_red,
         centre=centre,
     )
 

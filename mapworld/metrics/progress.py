@@ -105,11 +105,16 @@ def raw_progress(areas: EgoAreas, scene: dict) -> torch.Tensor:
 def lane_keeping(areas: EgoAreas, scene: dict) -> torch.Tensor:
     """LK (B,): 0 after 20 consecutive non-junction steps more than 0.5 m from the centerline."""
     _, dist = project(areas.centre, scene["route"], scene["route_valid"])
-    exceed = dist > LANE_KEEPING_LIMIT
-    count = torch.zeros(dist.shape[0], dtype=torch.long, device=dist.device)
-    failed = torch.zeros(dist.shape[0], dtype=torch.bool, device=dist.device)
-    for t in range(dist.shape[1]):
-        skip = areas.in_intersection[:, t]
-        count = torch.where(skip, count, torch.where(exceed[:, t], count + 1, torch.zeros_like(count)))
-        failed |= count >= LANE_KEEPING_STEPS
-    return (~failed).to(dist.dtype)
+    return (~lane_keeping_fails(dist > LANE_KEEPING_LIMIT, areas.in_intersection)).to(dist.dtype)
+
+
+def lane_keeping_fails(exceed: torch.Tensor, junction: torch.Tensor) -> torch.Tensor:
+    """(B,) whether NAVSIM's LK count (+1 per step off the centerline, reset on it, junction steps
+    neither) reaches 20, for masks (B, T): the count since the last reset from cumulative sums."""
+    counted = exceed & ~junction
+    reset = ~exceed & ~junction
+    csum = torch.cumsum(counted.long(), dim=1)
+    steps = torch.arange(exceed.shape[1], device=exceed.device).expand_as(csum)
+    last_reset = torch.cummax(torch.where(reset, steps, torch.full_like(steps, -1)), dim=1).values
+    base = torch.where(last_reset >= 0, torch.gather(csum, 1, last_reset.clamp(min=0)), torch.zeros_like(csum))
+    return ((csum - base) >= LANE_KEEPING_STEPS).any(-1)

@@ -137,6 +137,34 @@ def our_scores(root: Path, split: str, tokens_yaml: Path, batch_size: int = 32) 
     return out, plans
 
 
+def world_scores(seed: int, split: str, tokens: list[str], plans: dict, earlier: dict[str, str],
+                 batch_size: int = 32) -> dict:
+    """The same plans scored on the embedded world's own samples (``WorldSource``'s scene, not the export
+    read back): {proposal: {token: {key: value}}} for the world samples 0 .. of ``split`` (seed ``seed``,
+    as ``mapworld data export-navsim --seed`` drew them) whose tokens are ``tokens``, in order."""
+    from ...metrics.scorer import SCORE_KEYS, score_plans
+    from ..contract import collate, to_torch
+    from ..world import EmbeddedWorld, WorldConfig
+
+    world = EmbeddedWorld(WorldConfig(seed=seed), "tiny")
+    out: dict[str, dict] = {p: {} for p in PROPOSALS}
+    for start in range(0, len(tokens), batch_size):
+        ids = range(start, min(start + batch_size, len(tokens)))
+        samples = [world.sample(split, i) for i in ids]
+        for i, s in zip(ids, samples, strict=True):
+            if s["meta"]["token"] != tokens[i]:
+                raise DevkitError(f"world sample {split} {i} (seed {seed}) is token {s['meta']['token']}, the "
+                                  f"export's is {tokens[i]}: --world-seed is not the export's --seed")
+        batch = collate([to_torch({k: s[k] for k in ("features", "scene")}) for s in samples])
+        for name in PROPOSALS:
+            plan = torch.as_tensor(np.stack([plans[tokens[i]][name] for i in ids]))
+            prev = torch.as_tensor(np.stack([plans[earlier[tokens[i]]][name] for i in ids]))
+            r = score_plans(plan, batch["scene"], prev_plan=prev, prev_state=batch["features"]["prev"]["ego_state"])
+            for row, i in enumerate(ids):
+                out[name][tokens[i]] = {k: float(r[k][row]) for k in SCORE_KEYS}
+    return out
+
+
 def _write_configs(work: Path, tokens_yaml: Path, split: str, proposals_npz: Path) -> None:
     split_dir, agent_dir = work / "config" / "train_test_split", work / "config" / "agent"
     split_dir.mkdir(parents=True, exist_ok=True)
@@ -252,9 +280,11 @@ def agreement(ours: dict, official: dict, columns: dict[str, str], tokens: list[
 
 
 def cross_check(root: str, python: str, navsim_v1: str, navsim_v2: str, nuplan: str, work: str,
-                split: str = "val", echo=print) -> dict:
+                split: str = "val", echo=print, world_seed: int | None = None) -> dict:
     """Score every token of an export (``mapworld data export-navsim``) with navsim v1.1, v2.2 and our
-    suite; compares the tokens whose earlier frame is scored too (the exported world scenes)."""
+    suite; compares the tokens whose earlier frame is scored too (the exported world scenes). With
+    ``world_seed`` (the export's ``--seed``) also our suite on the world's own samples against the export
+    read back (``world_vs_navsim``: the share of PDMS / EPDMS within 0.01 per proposal)."""
     root, work = Path(root).resolve(), Path(work).resolve()
     tokens_yaml = root / "tokens.yaml"
     if not tokens_yaml.is_file():
@@ -300,6 +330,16 @@ def cross_check(root: str, python: str, navsim_v1: str, navsim_v2: str, nuplan: 
         writer.writeheader()
         writer.writerows(rows)
     result["per_token"] = str(work / "per_token.csv")
+    if world_seed is not None:
+        echo("mapworld: scoring the world's own samples")
+        index = {t: i for i, t in enumerate(tokens)}
+        earlier = {}
+        for t in paired:  # the filter lists the world samples, then each one's earlier frame in the same order
+            earlier[t] = tokens[index[t] + len(paired)]
+        world = world_scores(world_seed, split, paired, plans, earlier)
+        result["world_vs_navsim"] = {
+            name: {key: float(np.mean([abs(world[name][t][key] - ours[name][t][key]) <= TOLERANCE for t in paired]))
+                   for key in ("pdms", "epdms")} for name in PROPOSALS}
     for name, r in result["proposals"].items():
         echo(f"{name}: " + ", ".join(f"{k} {v['within_0p01']:.3f}" for k, v in r["sub_scores"].items()))
     sys.stdout.flush()

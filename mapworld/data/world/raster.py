@@ -12,7 +12,8 @@ One painting convention per grid, the one its consumer reads:
 * ``Grid()``, the scoring rasters (and the camera textures): vertices placed relative to the cell
   centres (index coordinate - 0.5, quarter pixels), so a cell is set where its centre is covered, up
   to OpenCV's outline pixels (half a cell). A floor lookup of a point then errs only within
-  0.125 + 0.177 m (half a cell plus half its diagonal) of an edge; NAVSIM tests the polygons exactly.
+  0.125 + 0.177 m (half a cell plus half its diagonal) of an edge; NAVSIM tests the polygons exactly,
+  so the areas it tests per point (DAC, DDC) also carry :func:`signed_distance` rasters, exact there.
 """
 
 from __future__ import annotations
