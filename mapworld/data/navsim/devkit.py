@@ -141,7 +141,8 @@ def world_scores(seed: int, split: str, tokens: list[str], plans: dict, earlier:
                  batch_size: int = 32) -> dict:
     """The same plans scored on the embedded world's own samples (``WorldSource``'s scene, not the export
     read back): {proposal: {token: {key: value}}} for the world samples 0 .. of ``split`` (seed ``seed``,
-    as ``mapworld data export-navsim --seed`` drew them) whose tokens are ``tokens``, in order."""
+    as ``mapworld data export-navsim --seed`` drew them), the export's ``tokens`` in order; each sample's
+    expert future must equal the export's read back (within 0.01 m)."""
     from ...metrics.scorer import SCORE_KEYS, score_plans
     from ..contract import collate, to_torch
     from ..world import EmbeddedWorld, WorldConfig
@@ -151,10 +152,11 @@ def world_scores(seed: int, split: str, tokens: list[str], plans: dict, earlier:
     for start in range(0, len(tokens), batch_size):
         ids = range(start, min(start + batch_size, len(tokens)))
         samples = [world.sample(split, i) for i in ids]
-        for i, s in zip(ids, samples, strict=True):
-            if s["meta"]["token"] != tokens[i]:
-                raise DevkitError(f"world sample {split} {i} (seed {seed}) is token {s['meta']['token']}, the "
-                                  f"export's is {tokens[i]}: --world-seed is not the export's --seed")
+        for i, s in zip(ids, samples, strict=True):  # tokens change with the world version, the scenes need not
+            gap = float(np.abs(np.asarray(s["targets"]["trajectory"], np.float64) - plans[tokens[i]]["human"]).max())
+            if gap > 0.01:
+                raise DevkitError(f"world sample {split} {i} (seed {seed}) is not the export's token {tokens[i]} (their "
+                                  f"expert futures differ by {gap:.2f}): --world-seed is not the export's --seed")
         batch = collate([to_torch({k: s[k] for k in ("features", "scene")}) for s in samples])
         for name in PROPOSALS:
             plan = torch.as_tensor(np.stack([plans[tokens[i]][name] for i in ids]))
