@@ -296,3 +296,48 @@ def test_history_comfort_leaves_out_the_past_state_at_minus_0p1_s():
     spike_before[0, -2, 5] = 30.0  # at -0.2 s
     assert history_comfort(states, spike_last)[0] == 1.0
     assert history_comfort(states, spike_before)[0] == 0.0
+
+
+def test_pdm_closed_forecasts_agents_at_their_logged_velocity():
+    """navsim's ``PDMObjectManager`` moves each agent at its annotated t = 0 velocity (``scene.agent_velocity``),
+    not at the rate its boxes move in the log: a car logged standing at 30 m but annotated at 10 m/s is
+    forecast to drive away, so PDM-Closed passes where it stood; annotated at 0 it is an obstacle."""
+    moving = _scene([(1, True, lambda t: [30.0, 0.0, 0.0, 4.5, 2.0])])
+    moving["agent_velocity"][0, 0] = torch.tensor([10.0, 0.0])
+    standing = _scene([(1, True, lambda t: [30.0, 0.0, 0.0, 4.5, 2.0])])
+    assert standing["agent_velocity"][0, 0].abs().max().item() == 0.0  # from the boxes, as drawn
+    ahead = pdm_closed(moving, moving["ego_state"].double())["v1"]["plan"][0, -1, 0].item()
+    behind = pdm_closed(standing, standing["ego_state"].double())["v1"]["plan"][0, -1, 0].item()
+    assert behind < 30.0 - 2.25 - 4.0 < ahead
+
+
+def test_pdm_closed_corridor_ends_at_the_centerlines_own_vertices():
+    """``PDMPath.substring(ego, ego + v_max 5 s)`` keeps the path's vertices in that range, and the corridor is
+    that line buffered by half the ego width (square caps): with vertices every 4 m the last one before
+    the reach (70 m along the route, 50 m ahead) is at 68 m, so a cone at 70.5 m is outside; with
+    vertices every metre it is inside and PDM-Closed brakes for it."""
+    cone = [(4, False, lambda t: [50.5, 0.0, 0.0, 0.4, 0.4])]
+    every_metre, every_4m = _scene(cone), _scene(cone)
+    every_4m["route_vertex_s"] = torch.cat([torch.arange(0.0, 200.0, 4.0), torch.full((206,), 1e6)])[None]
+    # v2's kept plan (v1's TTC, which looks 1 s ahead, also ranks down the fastest proposal near the cone)
+    metre = pdm_closed(every_metre, every_metre["ego_state"].double())["v2"]["plan"][0, -1, 0].item()
+    four = pdm_closed(every_4m, every_4m["ego_state"].double())["v2"]["plan"][0, -1, 0].item()
+    assert four > metre + 1.0
+    assert four == pytest.approx(pdm_closed(_scene(), _scene()["ego_state"].double())["v2"]["plan"][0, -1, 0].item())
+
+
+def test_multiple_lanes_counts_overlapping_lane_connectors():
+    """navsim's ``_calculate_ego_area``: more than one lane or connector holds a corner and none holds all
+    four. Two connectors overlapping along y in (-1, 1): the ego centred at y = 0 has its left corners in
+    one only and its right corners in the other only (multiple); at y = 2.5 all four are in one."""
+    from mapworld.metrics.areas import ego_areas
+
+    scene = _scene()
+    scene["lane_id"][:] = 0  # a junction: connectors only
+    bits = scene["connector_bits"]
+    bits[0, :, : int((1.0 - G.y0) / G.res)] |= 1  # connector 0: y < 1
+    bits[0, :, int((-1.0 - G.y0) / G.res):] |= 2  # connector 1: y > -1
+    assert ego_areas(drive(5.0, y=0.0), scene).multiple_lanes[0, :20].all()
+    assert not ego_areas(drive(5.0, y=2.5), scene).multiple_lanes.any()
+    scene["lane_id"][:] = 1  # one lane under both: it holds all four corners
+    assert not ego_areas(drive(5.0, y=0.0), scene).multiple_lanes.any()

@@ -109,3 +109,16 @@ def test_lane_keeping_count_equals_navsims_step_loop():
             failed |= count >= LANE_KEEPING_STEPS
         assert torch.equal(lane_keeping_fails(exceed, junction), failed)
         assert 0 < failed.sum() or p_off < 0.9
+
+
+def test_route_headings_are_nuplans_baseline_headings():
+    """nuPlan's ``compute_linestring_heading`` gives each baseline vertex the heading toward its successor
+    (the last one its predecessor's); PDM-Closed concatenates baselines, so a lane's last vertex beside the
+    next lane's first keeps the heading of the segment before it."""
+    import numpy as np
+
+    from mapworld.data.world.geometry import baseline_headings
+
+    lane_a, lane_b = np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 2.0]])
+    got = baseline_headings(np.concatenate([lane_a, lane_b]))
+    np.testing.assert_allclose(got, [0.0, 0.0, np.pi / 2, np.arctan2(1.0, -1.0), np.arctan2(1.0, -1.0)])
