@@ -40,7 +40,9 @@ from .simulation import simulate
 NUM_POSES = 8
 # bump when a rule changes scores; summaries and leaderboard records carry it. 2: agreement with the
 # official devkit (issue 23): PDM-Closed from the t = 0 observation, the devkit's initial state, EC only
-# where the earlier frame is scored, NAVSIM's oncoming area
+# where the earlier frame is scored, NAVSIM's oncoming area. 3: PDM-Closed's forecast at the logged
+# velocity, baseline headings and vertex-cut corridor; exact DAC / DDC edges; connectors in multiple
+# lanes; navsim's velocity-fit regulariser; HC without the state at -0.1 s
 SCORER_VERSION = 3
 MAX_SCORED_MODES = 6
 SCORE_KEYS = V1_KEYS + V2_KEYS
