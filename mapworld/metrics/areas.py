@@ -71,6 +71,18 @@ def footprint_probe(corners: torch.Tensor, centre: torch.Tensor, spacing: float 
     return torch.cat([*points, centre[..., None, :]], dim=-2)
 
 
+def _raster_base(raster: torch.Tensor, points: torch.Tensor, raster_of_row: torch.Tensor | None, who: str
+                 ) -> torch.Tensor:
+    """Offset (B, 1, ...) of each row's raster in ``raster.reshape(-1)``, broadcastable over ``points[..., 0]``:
+    rows share rasters as ``repeat_interleave`` lays them out, or as ``raster_of_row`` (B,) names them."""
+    b, scenes = points.shape[0], raster.shape[0]
+    if raster_of_row is None:
+        if b % scenes:
+            raise ValueError(f"{who}: {b} rows of points for {scenes} rasters")
+        raster_of_row = torch.arange(b, device=points.device) // (b // scenes)
+    return raster_of_row.reshape(b, *[1] * (points.ndim - 2)) * (raster.shape[1] * raster.shape[2])
+
+
 def lookup(raster: torch.Tensor, points: torch.Tensor, outside=0, raster_of_row: torch.Tensor | None = None
            ) -> torch.Tensor:
     """Values of per-scene rasters (S, H, W) at ego-frame points (B, ..., 2); ``outside`` off the grid.
@@ -80,15 +92,11 @@ def lookup(raster: torch.Tensor, points: torch.Tensor, outside=0, raster_of_row:
     ``raster_of_row`` (B,) names each row's raster instead.
     """
     g = SCENE_GRID
-    b, scenes = points.shape[0], raster.shape[0]
-    if raster_of_row is None and b % scenes:
-        raise ValueError(f"lookup: {b} rows of points for {scenes} rasters")
     row = torch.floor((points[..., 0] - g.x0) / g.res).long()
     col = torch.floor((points[..., 1] - g.y0) / g.res).long()
     inside = (row >= 0) & (row < g.height) & (col >= 0) & (col < g.width)
-    scene_of_row = torch.arange(b, device=points.device) // (b // scenes) if raster_of_row is None else raster_of_row
     cell = row.clamp(0, g.height - 1) * g.width + col.clamp(0, g.width - 1)
-    idx = (scene_of_row.reshape(b, *[1] * (cell.ndim - 1)) * (g.height * g.width) + cell).reshape(-1)
+    idx = (_raster_base(raster, points, raster_of_row, "lookup") + cell).reshape(-1)
     values = raster.reshape(-1)[idx].reshape(points.shape[:-1])
     return torch.where(inside, values, torch.as_tensor(outside, dtype=values.dtype, device=values.device))
 
@@ -97,22 +105,18 @@ def lookup_bilinear(raster: torch.Tensor, points: torch.Tensor, outside: float) 
     """Per-scene rasters (S, H, W) of values at cell centres, interpolated bilinearly at ego-frame points
     (B, ..., 2) (float64); ``outside`` beyond the grid's cell centres. Rows as in :func:`lookup`."""
     g = SCENE_GRID
-    b, scenes = points.shape[0], raster.shape[0]
-    if b % scenes:
-        raise ValueError(f"lookup_bilinear: {b} rows of points for {scenes} rasters")
     u = (points[..., 0] - g.x0) / g.res - 0.5
     v = (points[..., 1] - g.y0) / g.res - 0.5
     r0, c0 = torch.floor(u), torch.floor(v)
-    fr, fc = (u - r0)[..., None], (v - c0)[..., None]
+    fr, fc = u - r0, v - c0
     r0, c0 = r0.long(), c0.long()
     inside = (r0 >= 0) & (r0 < g.height - 1) & (c0 >= 0) & (c0 < g.width - 1)
-    base = (torch.arange(b, device=points.device) // (b // scenes)).reshape(b, *[1] * (r0.ndim - 1)) * (g.height * g.width)
-    cell = base + r0.clamp(0, g.height - 2) * g.width + c0.clamp(0, g.width - 2)
-    flat = raster.reshape(-1)
-    corners = torch.stack([flat[(cell + d).reshape(-1)] for d in (0, 1, g.width, g.width + 1)], -1)
-    corners = corners.reshape(*cell.shape, 4).to(points.dtype)
-    value = ((1 - fr) * ((1 - fc) * corners[..., 0:1] + fc * corners[..., 1:2])
-             + fr * ((1 - fc) * corners[..., 2:3] + fc * corners[..., 3:4]))[..., 0]
+    cell = (_raster_base(raster, points, None, "lookup_bilinear") + r0.clamp(0, g.height - 2) * g.width
+            + c0.clamp(0, g.width - 2))
+    step = torch.tensor([0, 1, g.width, g.width + 1], device=points.device)
+    corners = raster.reshape(-1)[(cell[..., None] + step).reshape(-1)].reshape(*cell.shape, 4).to(points.dtype)
+    value = ((1 - fr) * ((1 - fc) * corners[..., 0] + fc * corners[..., 1])
+             + fr * ((1 - fc) * corners[..., 2] + fc * corners[..., 3]))
     return torch.where(inside, value, torch.full_like(value, outside))
 
 
