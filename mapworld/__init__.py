@@ -1,6 +1,6 @@
 """mapworld: a PyTorch Lightning model zoo for end-to-end driving planners."""
 
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: F401
 
 
 def __getattr__(name: str):

@@ -26,7 +26,7 @@ def bench_data(profile: str = "default", n: int = 200, runs: int = 3, seed: int 
 
     Each run draws fresh indices (no run reuses another's samples); the result is the median.
     """
-    torch.set_num_threads(1)  # OpenCV runs on one thread already (mapworld.data.world.raster)
+    torch.set_num_threads(1)  # OpenCV runs on one thread already (mapworld.core.raster)
     world = EmbeddedWorld(WorldConfig(seed=seed), profile, sensors=sensors)
     world.sample("train", 0)  # imports and caches warm
     train = [_rate(world, "train", 1 + r * n, n) for r in range(runs)]
@@ -54,9 +54,9 @@ def print_result(result: dict) -> None:
 
 def bench_cache(directory: str, n: int = 1000, runs: int = 3) -> dict:
     """Samples per second read from a feature cache on one core (shards opened and verified first)."""
+    from .core.profiles import get_profile
     from .data.cache import CachedDataset, CacheSpec, read_index
     from .data.contract import Dims
-    from .data.profiles import get_profile
 
     torch.set_num_threads(1)
     index = read_index(directory)
@@ -79,6 +79,7 @@ def bench_cache(directory: str, n: int = 1000, runs: int = 3) -> dict:
 
 def bench_breakdown(profile: str = "default", n: int = 60, seed: int = 0) -> dict:
     """Milliseconds per training sample spent in each stage of generation, one thread (medians over ``n``)."""
+    from .core.targets import lidar_histogram
     from .data import sensors
     from .data.world import generator as G
     from .data.world.scenarios import build
@@ -116,7 +117,7 @@ def bench_breakdown(profile: str = "default", n: int = 60, seed: int = 0) -> dic
         timed("cameras", sensors.render_cameras, world.profile, m, G._map_rings(m).rings, origin, prisms,
               world.profile.ground_texture_res)
         points = timed("lidar_cast", sensors.cast, prisms, world.profile.lidar, np.random.default_rng(i))
-        timed("lidar_histogram", sensors.lidar_histogram, points, world.profile.lidar_pixels_per_meter)
+        timed("lidar_histogram", lidar_histogram, points, world.profile.lidar_pixels_per_meter)
     per_sample = {k: round(statistics.median(v) * (3 if k == "bev_agents" else 1), 3) for k, v in stages.items()}
     return {"benchmark": "data_breakdown", "profile": profile, "threads": 1, "samples": n,
             "ms_per_sample": per_sample, "total_ms": round(sum(per_sample.values()), 2)}
@@ -132,7 +133,7 @@ def bench_score(n: int = 256, batch_size: int = 128, runs: int = 3, seed: int = 
     """
     from .data.contract import collate, to_torch
     from .metrics.pdm_closed import pdm_closed
-    from .metrics.score import reference_plan
+    from .metrics.reference import reference_plan
     from .metrics.scorer import score_plans
 
     torch.set_num_threads(threads)
@@ -173,7 +174,7 @@ def bench_train(configs: list[str], steps: int = 30, warmup: int = 5) -> dict:
 
     import lightning as L
 
-    from .cli import lightning_cli
+    from .lightning_cli import lightning_cli
 
     args = [a for c in configs for a in ("--config", c)]
     cli = lightning_cli(args, run=False)
@@ -324,7 +325,7 @@ def bench_sensor_ablation(configs: list[str], ckpt: str, split: str = "test", n:
     The data is generated and PDM-Closed run once per batch; every variant plans and is scored on
     the same batches.
     """
-    from .cli import lightning_cli
+    from .lightning_cli import lightning_cli
     from .metrics.pdm_closed import pdm_closed
     from .metrics.scorer import DrivingScore
 
@@ -369,7 +370,7 @@ def bench_diffusion_noise(configs: list[str], ckpt: str, scales: tuple[float, ..
     the mean second difference of the plan's waypoints (m, 0.5 s apart; the expert's for reference) on
     the first ``n`` scenes, with the inference noise (DiffusionDrive's truncated step) scaled by each of
     ``scales``. A plan that inherits the noise has second differences near sqrt(6) x the noise std."""
-    from .cli import lightning_cli
+    from .lightning_cli import lightning_cli
 
     cli = lightning_cli([a for c in configs for a in ("--config", c)], run=False)
     model, data = cli.model, cli.datamodule

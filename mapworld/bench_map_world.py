@@ -61,7 +61,7 @@ def candidate_sensitivity(model, batch: dict, shift: float = SIDE_SHIFT) -> dict
 
 
 def _built(configs: list[str], overrides: list[str]):
-    from .cli import lightning_cli
+    from .lightning_cli import lightning_cli
 
     args = [a for c in configs for a in ("--config", c)] + [f"--{o}" for o in overrides]
     cli = lightning_cli(args, run=False)

@@ -186,7 +186,7 @@ def _commit() -> str:
 
 def identity_of_tested_split(plan: Plan, entry: Entry) -> str:
     """The identity of the split this entry is tested on (``DataSource.identity``)."""
-    from .cli import data_from_configs
+    from .lightning_cli import data_from_configs
 
     data = data_from_configs(plan.layers(entry))
     return data.source.identity(plan.split)
@@ -376,8 +376,8 @@ def _describe(plan: Plan, entry: Entry, ckpt: str | None, runs: int = 10) -> dic
     import torch
 
     from .bench import time_plans
-    from .cli import lightning_cli
     from .data.contract import collate
+    from .lightning_cli import lightning_cli
 
     cli = lightning_cli([a for c in plan.layers(entry) for a in ("--config", c)], run=False)
     model = cli.model

@@ -5,9 +5,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .data.world.generator import SCENE_GRID
-from .data.world.geometry import box_corners
-from .data.world.scenarios import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
+from .core.ego import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
+from .core.geometry import box_corners
+from .core.scene import SCENE_GRID
 
 BEV_COLOURS = np.array([  # BGR per NAVSIM class
     (40, 40, 40), (110, 110, 110), (160, 200, 160), (230, 230, 230), (0, 200, 255), (255, 120, 40),
@@ -99,7 +99,7 @@ def plan_panel(sample: dict, trajectory: np.ndarray, modes: np.ndarray | None = 
 
 
 def bev_panel(sample: dict, grid, height: int) -> np.ndarray:
-    """The BEV semantic target on its ``grid`` (:func:`~mapworld.data.world.raster.bev_grid`) with the logged future."""
+    """The BEV semantic target on its ``grid`` (:func:`~mapworld.core.raster.bev_grid`) with the logged future."""
     bev = np.asarray(sample["targets"]["bev_semantic"])
     if bev.shape != (grid.height, grid.width):
         raise ValueError(f"targets.bev_semantic is {bev.shape[0]} x {bev.shape[1]}; the profile's BEV grid is "
@@ -133,8 +133,8 @@ def camera_panel(sample: dict, width: int) -> np.ndarray:
 
 def profile_bev_grid(profile):
     """The BEV target grid of sensor ``profile``, a name or a SensorProfile."""
-    from .data.profiles import get_profile
-    from .data.world.raster import bev_grid
+    from .core.profiles import get_profile
+    from .core.raster import bev_grid
 
     return bev_grid(get_profile(profile))
 

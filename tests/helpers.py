@@ -6,9 +6,9 @@ import numpy as np
 import shapely
 import torch
 
-from mapworld.data.world.generator import SCENE_GRID
-from mapworld.data.world.geometry import box_corners
-from mapworld.data.world.scenarios import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
+from mapworld.core.ego import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
+from mapworld.core.geometry import box_corners
+from mapworld.core.scene import SCENE_GRID
 from mapworld.metrics.comfort import poses_are_comfortable
 
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
+from mapworld.core.scene import SCENE_GRID
 from mapworld.data.contract import collate, to_torch
 from mapworld.data.world import EmbeddedWorld, WorldConfig
-from mapworld.data.world.generator import SCENE_GRID
 from mapworld.metrics.areas import (
     drivable_area_compliance,
     driving_direction_compliance,
@@ -140,7 +140,7 @@ def test_the_drivable_edge_is_exact_to_the_millimetre_as_navsims_polygon_test():
     5 mm outside an edge is off-road, 5 mm inside is not, however the edge meets the 0.25 m cells."""
     import shapely
 
-    from mapworld.data.world import raster
+    from mapworld.core import raster
     from mapworld.metrics.areas import lookup, lookup_bilinear
 
     g, angle = SCENE_GRID, 0.3

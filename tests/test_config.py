@@ -2,8 +2,8 @@
 
 import pytest
 
+from mapworld.core.profiles import get_profile
 from mapworld.data.datamodule import DrivingDataModule, WorldSource
-from mapworld.data.profiles import get_profile
 from mapworld.data.world import EmbeddedWorld, WorldConfig, WorldStats
 
 

@@ -3,8 +3,8 @@
 import numpy as np
 import shapely
 
+from mapworld.core.geometry import curvature, headings
 from mapworld.data.world import WorldStats, maps
-from mapworld.data.world.geometry import curvature, headings
 from mapworld.data.world.scenarios import parked_cars
 
 

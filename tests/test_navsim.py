@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import torch
 
+from mapworld.core.profiles import get_profile
 from mapworld.data.navsim import features as F
 from mapworld.data.navsim import maps
 from mapworld.data.navsim.logs import DataRoots, NavsimDataError, load_log, scene_windows
 from mapworld.data.navsim.pcd import PCDError, read_pcd, write_pcd
 from mapworld.data.navsim.source import NavsimSource
-from mapworld.data.profiles import get_profile
 
 ROOT = Path(__file__).resolve().parents[1]
 

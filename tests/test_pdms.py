@@ -6,7 +6,7 @@ import pytest
 import torch
 from helpers import drive, edges_from_masks, hand_scene
 
-from mapworld.data.world.generator import SCENE_GRID
+from mapworld.core.scene import SCENE_GRID
 from mapworld.metrics.pdm_closed import pdm_closed
 from mapworld.metrics.scorer import MissingSceneField, score_plans
 

@@ -10,7 +10,7 @@ import mapworld
 from mapworld.data.contract import ContractError
 from mapworld.data.datamodule import DrivingDataModule, WorldSource
 from mapworld.data.world import WorldConfig
-from mapworld.metrics.score import score_planner
+from mapworld.scoring import score_planner
 
 N = 16
 

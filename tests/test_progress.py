@@ -117,7 +117,7 @@ def test_route_headings_are_nuplans_baseline_headings():
     next lane's first keeps the heading of the segment before it."""
     import numpy as np
 
-    from mapworld.data.world.geometry import baseline_headings
+    from mapworld.core.geometry import baseline_headings
 
     lane_a, lane_b = np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 2.0]])
     got = baseline_headings(np.concatenate([lane_a, lane_b]))

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from mapworld.data.contract import collate, to_torch
 from mapworld.data.world import EmbeddedWorld, WorldConfig
 from mapworld.metrics.pdms import V1_KEYS, V2_KEYS, v1_aggregate, v2_aggregate
-from mapworld.metrics.score import constant_velocity, reference_plan
+from mapworld.metrics.reference import constant_velocity, reference_plan
 from mapworld.metrics.scorer import SCORER_VERSION, DrivingScore, score_plans
 
 N = 8

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 from helpers import digest
 
+from mapworld.core.profiles import CameraConfig, LidarConfig, SensorProfile, get_profile
+from mapworld.core.targets import lidar_histogram
 from mapworld.data.contract import Dims, validate
-from mapworld.data.profiles import CameraConfig, LidarConfig, SensorProfile, get_profile
-from mapworld.data.sensors import Prisms, Structures, cast, lidar_histogram, scene_prisms, views
+from mapworld.data.sensors import Prisms, Structures, cast, scene_prisms, views
 from mapworld.data.sensors.camera import render_view
 from mapworld.data.world import EmbeddedWorld, WorldConfig
 

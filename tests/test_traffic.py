@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 import shapely
 
-from mapworld.data.world import WorldStats, checks, expert, maps
-from mapworld.data.world.scenarios import EGO_FRONT, draw_driver, ego_vehicle
+from mapworld.core.ego import COMMANDS, EGO_FRONT, driving_command
+from mapworld.data.world import WorldStats, checks, maps
+from mapworld.data.world.scenarios import draw_driver, ego_vehicle
 from mapworld.data.world.traffic import K_NOW, Frozen, Scene, Simulator, build_path, light_states
 from mapworld.metrics.comfort import MAX_ABS_YAW_RATE, poses_are_comfortable
 
@@ -85,9 +86,9 @@ def test_checks_detect_violations():
 def test_driving_command_looks_20m_ahead(lateral, command):
     x = np.arange(0.0, 60.0)
     line = np.stack([x, np.where(x > 10, lateral * np.clip((x - 10) / 10, 0, 1), 0.0)], 1)
-    onehot = expert.driving_command(line, np.array([0.0, 0.0, 0.0]))
-    assert expert.COMMANDS[int(onehot.argmax())] == command and onehot.sum() == 1
-    assert expert.driving_command(None, np.zeros(3))[3] == 1
+    onehot = driving_command(line, np.array([0.0, 0.0, 0.0]))
+    assert COMMANDS[int(onehot.argmax())] == command and onehot.sum() == 1
+    assert driving_command(None, np.zeros(3))[3] == 1
 
 
 def test_lane_change_path_blends_between_lanes():

@@ -7,7 +7,7 @@ import pytest
 
 from mapworld.data.world import SCENARIO_TYPES
 from mapworld.data.world.traffic import K_NOW
-from mapworld.metrics.score import score_planner
+from mapworld.scoring import score_planner
 
 
 def test_logged_expert_is_collision_free_drivable_and_comfortable(val_corpus):

@@ -6,7 +6,6 @@ the NAVSIM source plugs in through the same :class:`DataSource` interface.
 
 from __future__ import annotations
 
-import abc
 import multiprocessing as mp
 
 import lightning as L
@@ -16,29 +15,9 @@ from torch.utils.data import DataLoader, Dataset
 
 from .cache import CachedDataset, CacheSpec
 from .contract import ContractError, Dims, collate, to_torch, validate
+from .source import DataSource
 from .world.config import WorldConfig, split_identity
 from .world.generator import EmbeddedWorld
-
-
-class DataSource(abc.ABC):
-    """Where samples come from. Implementations return contract-shaped samples."""
-
-    @abc.abstractmethod
-    def dataset(self, split: str) -> Dataset: ...
-
-    @abc.abstractmethod
-    def identity(self, split: str) -> str:
-        """A hash identifying exactly which samples ``split`` holds (caches record it)."""
-
-    def scoring_dataset(self, split: str) -> Dataset:
-        """The samples of ``split`` in order, of which only ``scene``, ``targets`` and ``meta`` are read
-        (what scorers iterate over); a source may leave the sensors out."""
-        return self.dataset(split)
-
-    def expert_trajectories(self, split: str, workers: int = 1) -> np.ndarray:
-        """``targets.trajectory`` of every sample of ``split``, (N, 8, 3) in sample order."""
-        dataset = self.dataset(split)
-        return np.stack([np.asarray(dataset[i]["targets"]["trajectory"]) for i in range(len(dataset))])
 
 
 class WorldDataset(Dataset):
@@ -215,7 +194,7 @@ class ResumableLoader(DataLoader):
 
 def _worker_init(_: int) -> None:
     # samples do not depend on worker seeds; keep each worker on one thread (OpenCV already is:
-    # mapworld.data.world.raster sets it at import, since its pool does not survive fork)
+    # mapworld.core.raster sets it at import, since its pool does not survive fork)
     torch.set_num_threads(1)
 
 

@@ -21,7 +21,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from .. import __version__
+from .._version import __version__
 from ..atomic import write_atomic
 from .download import _locked
 from .pretrained import INDEX, INDEX_FORMAT, MANIFEST, NAME, HubError, PretrainedCfg, ReleaseFile, sha256_of

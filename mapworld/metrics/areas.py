@@ -25,9 +25,9 @@ from dataclasses import dataclass
 
 import torch
 
-from ..data.world.generator import SCENE_GRID
-from ..data.world.geometry import box_corners
-from ..data.world.scenarios import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
+from ..core.ego import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
+from ..core.geometry import box_corners
+from ..core.scene import SCENE_GRID
 from .simulation import HEADING, X, Y
 
 RASTER_KEYS = ("drivable", "drivable_sd", "lane_id", "connector_bits", "intersection", "oncoming", "route_area_sd",

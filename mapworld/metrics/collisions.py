@@ -28,8 +28,8 @@ import math
 
 import torch
 
-from ..data.world.geometry import box_corners
-from ..data.world.scenarios import EGO_LENGTH, EGO_WIDTH
+from ..core.ego import EGO_LENGTH, EGO_WIDTH
+from ..core.geometry import box_corners
 from .areas import EgoAreas, ego_points, lookup
 from .openloop import _separating_axis_overlap
 from .simulation import HEADING, VX, VY, X, Y

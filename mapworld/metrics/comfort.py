@@ -138,7 +138,7 @@ def centre_accelerations(states: np.ndarray, rear_axle_to_centre: float | None =
     ``a_c = a + d * omega^2 + d * alpha`` (component-wise, so only the x part changes).
     """
     if rear_axle_to_centre is None:  # imported here: the world's checks import this module
-        from ..data.world.scenarios import EGO_CENTER_SHIFT as rear_axle_to_centre
+        from ..core.ego import EGO_CENTER_SHIFT as rear_axle_to_centre
     shift = rear_axle_to_centre * (states[..., 9] ** 2 + states[..., 10])
     return np.stack([states[..., 5] + shift, states[..., 6]], -1)
 

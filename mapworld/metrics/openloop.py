@@ -20,8 +20,8 @@ from __future__ import annotations
 import torch
 from torchmetrics import Metric
 
-from ..data.world.geometry import box_corners
-from ..data.world.scenarios import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
+from ..core.ego import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
+from ..core.geometry import box_corners
 
 DT = 0.5  # s between trajectory poses
 HORIZONS = (1.0, 2.0, 3.0)  # s

@@ -34,9 +34,9 @@ import math
 
 import torch
 
-from ..data.world.generator import NO_VERTEX
-from ..data.world.geometry import box_corners
-from ..data.world.scenarios import EGO_CENTER_SHIFT, EGO_FRONT, EGO_LENGTH, EGO_REAR, EGO_WIDTH
+from ..core.ego import EGO_CENTER_SHIFT, EGO_FRONT, EGO_LENGTH, EGO_REAR, EGO_WIDTH
+from ..core.geometry import box_corners
+from ..core.scene import NO_VERTEX
 from .areas import ego_points, lookup
 from .pdms import sub_scores, v1_aggregate, v1_multiplier, v2_aggregate, v2_multiplier
 from .progress import project_signed

@@ -1,84 +1,11 @@
-"""Scoring reference planners on a split: ``mapworld score --planner human|constant_velocity|pdm_closed``.
+"""Moved: the reference plans to :mod:`mapworld.metrics.reference`, ``score_planner`` to
+:mod:`mapworld.scoring` (this path works for one more release, with a DeprecationWarning)."""
 
-Each planner is run on the sample's frame and, for EC, on the frame 0.5 s earlier
-(``features.prev``): the human replays the log from there, constant velocity reads the
-earlier ``ego_status``. PDM-Closed needs the scene context of the frame it plans on, which
-samples carry only for t = 0, so its EC is missing (NaN) and its EPDMS divides by 14.
-"""
+from mapworld.core.deprecation import moved_module
 
-from __future__ import annotations
-
-import math
-from pathlib import Path
-
-import torch
-from torch.utils.data import DataLoader
-
-from ..data.contract import collate
-from ..data.datamodule import WorldDataset, _worker_init
-from ..data.world import WorldConfig
-from .pdm_closed import pdm_closed
-from .suite import MetricSuite
-
-PLANNERS = ("human", "constant_velocity", "pdm_closed")
+_reference = moved_module("mapworld.metrics.score", "mapworld.metrics.reference")
+_scoring = moved_module("mapworld.metrics.score", "mapworld.scoring")
 
 
-def poses_in_frame(poses: torch.Tensor, origin: torch.Tensor) -> torch.Tensor:
-    """Poses (B, N, 3) expressed in the frame of ``origin`` (B, 3), both in a common frame."""
-    d = poses[..., :2] - origin[:, None, :2]
-    c, s = torch.cos(origin[:, 2])[:, None], torch.sin(origin[:, 2])[:, None]
-    h = torch.remainder(poses[..., 2] - origin[:, None, 2] + math.pi, 2 * math.pi) - math.pi
-    return torch.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], h], -1)
-
-
-def constant_velocity(ego_status: torch.Tensor) -> torch.Tensor:
-    v = ego_status[:, 4].double()
-    t = torch.arange(1, 9, dtype=torch.float64) * 0.5
-    zeros = torch.zeros(len(v), 8, dtype=torch.float64)
-    return torch.stack([v[:, None] * t[None], zeros, zeros], -1)
-
-
-def reference_plan(name: str, batch: dict) -> tuple[torch.Tensor, torch.Tensor | None, dict | None]:
-    """(plan (B, 8, 3), plan on the earlier frame or None, PDM-Closed result or None) of a planner."""
-    if name == "human":
-        return batch["targets"]["trajectory"].double(), earlier_plan(name, batch), None
-    if name == "constant_velocity":
-        return constant_velocity(batch["features"]["ego_status"]), earlier_plan(name, batch), None
-    if name == "pdm_closed":
-        closed = pdm_closed(batch["scene"], batch["scene"]["ego_state"].double())
-        return closed["v1"]["plan"], None, closed
-    raise ValueError(f"--planner {name!r}: expected one of {', '.join(PLANNERS)}")
-
-
-def earlier_plan(name: str, batch: dict) -> torch.Tensor | None:
-    """A reference planner's plan on the frame 0.5 s earlier, in that frame (None: it cannot plan there)."""
-    prev = batch["features"].get("prev")
-    if prev is None or name == "pdm_closed":  # PDM-Closed needs that frame's scene, which samples lack
-        return None
-    if name == "human":  # the log from t = -0.5 s: t = 0, 0.5, ..., 3.5 s of the expert future
-        return poses_in_frame(batch["scene"]["expert_future"][:, 0:36:5].double(), prev["pose"].double())
-    return constant_velocity(prev["ego_status"])
-
-
-def score_planner(name: str, split: str = "val", n: int = 200, seed: int = 0, batch_size: int = 32,
-                  out: str | Path | None = None, workers: int = 1) -> dict:
-    """Mean PDMS / EPDMS sub-scores, open-loop and multi-modal metrics of a reference planner over
-    the first ``n`` samples; with ``out``, per-scene CSV and JSON summary written there."""
-    if name not in PLANNERS:
-        raise ValueError(f"--planner {name!r}: expected one of {', '.join(PLANNERS)}")
-    dataset = WorldDataset(WorldConfig(seed=seed), "tiny", split)
-    n = min(n, len(dataset))
-    loader = DataLoader(torch.utils.data.Subset(dataset, range(n)), batch_size=batch_size, collate_fn=collate,
-                        num_workers=workers, worker_init_fn=_worker_init if workers else None)
-    suite = MetricSuite()
-    for batch in loader:
-        plan, earlier, closed = reference_plan(name, batch)
-        prev = batch["features"].get("prev")
-        suite.update(batch, {"trajectory": plan}, None if earlier is None else (earlier, prev["ego_state"]), closed)
-    values = suite.write(out or ".", {"planner": name, "split": split}, on_this_rank=out is not None)
-    return {"planner": name, "split": split, "samples": n, **{k: _round(v) for k, v in values.items()}}
-
-
-def _round(v) -> float | None:
-    v = float(v)
-    return None if math.isnan(v) else round(v, 4)
+def __getattr__(name: str):
+    return (_scoring if name == "score_planner" else _reference)(name)

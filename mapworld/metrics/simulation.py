@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..data.world.scenarios import EGO_WHEEL_BASE
+from ..core.ego import EGO_WHEEL_BASE
 
 X, Y, HEADING, VX, VY, AX, AY, STEER, STEER_RATE, YAW_RATE, YAW_ACCEL = range(11)
 DT = 0.1

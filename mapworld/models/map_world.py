@@ -76,9 +76,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..core.profiles import get_profile
+from ..core.timegrid import FUTURE_BEV_HORIZONS
 from ..data.contract import Dims
-from ..data.profiles import get_profile
-from ..data.world.config import WorldConfig
 from .losses import (
     CONFIDENCE_LOSSES,
     closest_mode,
@@ -265,7 +265,7 @@ class MAPWorld(TransFuser):
                  agent_class_weight: float = 10.0,
                  agent_box_weight: float = 1.0, bev_semantic_weight: float = 14.0, lr: float = 6e-4,
                  weight_decay: float = 1e-4, lr_schedule: str = "cosine", **kwargs):
-        data_horizons = tuple(float(h) for h in (future_bev_horizons or WorldConfig.future_bev_horizons))
+        data_horizons = tuple(float(h) for h in (future_bev_horizons or FUTURE_BEV_HORIZONS))
         _check_options(num_modes, trajectory_decoder_layers, noise_scale, history_steps, world_model_horizons,
                        data_horizons, confidence_loss, world_model_target)
         super().__init__(trajectory_weight=trajectory_weight, agent_class_weight=agent_class_weight,

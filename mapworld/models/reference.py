@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import torch
 
-from ..metrics import score
+from ..metrics import reference
 from .planner import PlannerModule, PlannerOutput
 from .registry import register_model
 
@@ -18,14 +18,14 @@ class ReferencePlanner(PlannerModule):
     planner = ""
 
     def plan(self, batch: dict) -> PlannerOutput:
-        trajectory, _, closed = score.reference_plan(self.planner, batch)
+        trajectory, _, closed = reference.reference_plan(self.planner, batch)
         out = {"trajectory": trajectory.float()}
         if closed is not None:
             out["pdm_closed"] = closed
         return out
 
     def plan_earlier(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor] | None:
-        earlier = score.earlier_plan(self.planner, batch)
+        earlier = reference.earlier_plan(self.planner, batch)
         if earlier is None:
             return None
         return earlier, batch["features"]["prev"]["ego_state"]

@@ -28,8 +28,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..core.profiles import get_profile
 from ..data.contract import Dims
-from ..data.profiles import get_profile
 from .heads import AgentHead, BEVSemanticHead, TrajectoryHead
 from .losses import agent_detection_loss, in_camera_cone
 from .perception import StateTokens, TransfuserBackbone

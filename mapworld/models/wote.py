@@ -50,9 +50,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..core.profiles import get_profile
+from ..core.timegrid import FUTURE_BEV_HORIZONS
 from ..data.contract import Dims
-from ..data.profiles import get_profile
-from ..data.world.config import WorldConfig
 from .anchors import AnchorSet, SimRewardTable
 from .heads import BEVSemanticHead, bound_heading
 from .losses import soft_cross_entropy, softmax_focal_loss
@@ -185,7 +185,7 @@ class WoTE(TransFuser):
         if len(reward_weights) != 4:
             raise ValueError(f"reward_weights={list(reward_weights)}: give 4 weights (imitation, NC, DAC, the "
                              "weighted sum of TTC, comfort and EP)")
-        horizons = tuple(float(h) for h in (future_bev_horizons or WorldConfig.future_bev_horizons))
+        horizons = tuple(float(h) for h in (future_bev_horizons or FUTURE_BEV_HORIZONS))
         if float(future_horizon) not in horizons:
             raise ValueError(f"future_horizon={future_horizon}: not among the data's future_bev_horizons "
                              f"{list(horizons)} (targets.future_bev_semantic)")

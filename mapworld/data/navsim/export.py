@@ -43,10 +43,11 @@ import numpy as np
 import shapely
 
 from ...atomic import atomic_open
-from ..profiles import CROP_ROWS, NATIVE_H, NATIVE_W
+from ...core.geometry import to_local
+from ...core.profiles import CROP_ROWS, NATIVE_H, NATIVE_W
+from ...core.scene import AGENT_CLASSES
 from ..sensors.camera import views
-from ..world.generator import AGENT_CLASSES, EmbeddedWorld, SensorRig
-from ..world.geometry import to_local
+from ..world.generator import EmbeddedWorld, SensorRig
 from ..world.traffic import K_NOW
 from . import maps
 from .logs import write_log

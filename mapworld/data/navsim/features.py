@@ -14,20 +14,16 @@ import cv2
 import numpy as np
 import shapely
 
-from ..profiles import CROP_ROWS, CROP_SIDE_COLS, SensorProfile
-from ..sensors.lidar import lidar_histogram
-from ..world import raster
-from ..world.generator import nearest_vehicle_targets
-from ..world.geometry import poses_to_local, to_local
+from ...core import raster, targets
+from ...core.geometry import poses_to_local, to_local
+from ...core.profiles import CROP_ROWS, CROP_SIDE_COLS, SensorProfile
+from ...core.targets import lidar_histogram, nearest_vehicle_targets
+from ...core.timegrid import NUM_TRAJECTORY  # TrajectorySampling(time_horizon=4, interval_length=0.5)
 from . import maps
 from .logs import NavsimDataError, global_pose
 from .pcd import read_pcd
 
-NUM_TRAJECTORY = 8  # TrajectorySampling(time_horizon=4, interval_length=0.5)
 BEV_RADIUS = 32.0  # TransfuserConfig.bev_radius: get_proximal_map_objects square half-side
-# BEV classes 4-6 (TransfuserConfig.bev_semantic_classes): annotation names per label
-BOX_CLASSES = ((4, ("czone_sign", "barrier", "traffic_cone", "generic_object")), (5, ("vehicle",)),
-               (6, ("pedestrian",)))
 
 
 def read_image(path: Path, token: str) -> np.ndarray:
@@ -122,16 +118,13 @@ def bev_map_layers(nuplan_map: maps.NuPlanMap, pose: np.ndarray, profile: Sensor
     polygons, walkways, centerline = the baseline paths of the LANEs and LANE_CONNECTORs found
     (2 px at 0.25 m). Objects are those of the +-32 m axis-aligned square (``get_proximal_map_objects``)."""
     grid = raster.bev_grid(profile)
-    canvas = grid.canvas()
     x, y = float(pose[0]), float(pose[1])
     lanes, inter, walk = (nuplan_map.layer(n) for n in (maps.LANE, maps.INTERSECTION, maps.WALKWAYS))
     road = list(lanes.geometry[lanes.proximal(x, y, BEV_RADIUS)]) + list(inter.geometry[inter.proximal(x, y, BEV_RADIUS)])
-    raster.fill_each(canvas, _local_rings(road, pose, grid), 1)
-    raster.fill_each(canvas, _local_rings(walk.geometry[walk.proximal(x, y, BEV_RADIUS)], pose, grid), 2)
     lines = [shapely.get_coordinates(g) for g in baseline_paths_near(nuplan_map, x, y, BEV_RADIUS)]
-    thickness = max(int(round(0.5 / profile.bev_resolution)), 1)
-    raster.polylines(canvas, [grid.pixels(to_local(line, pose)) for line in lines], 3, thickness)
-    return grid.raster(canvas)
+    return targets.bev_map_layers(grid, _local_rings(road, pose, grid),
+                                  _local_rings(walk.geometry[walk.proximal(x, y, BEV_RADIUS)], pose, grid),
+                                  [grid.pixels(to_local(line, pose)) for line in lines], profile.bev_resolution)
 
 
 def baseline_paths_near(nuplan_map: maps.NuPlanMap, x: float, y: float, radius: float) -> list:
@@ -153,12 +146,8 @@ def bev_semantic(map_layers: np.ndarray, frame: dict, profile: SensorProfile, or
 
     Boxes are in ``frame``'s ego frame; with ``origin_frame`` they are moved into that frame's
     (the future BEV targets keep the current frame)."""
-    grid = raster.bev_grid(profile)
-    canvas = grid.canvas_of(map_layers)
     boxes, names = annotation_boxes(frame)
     if origin_frame is not None and len(boxes):
         world = boxes_to_global(boxes, global_pose(frame))
         boxes = np.concatenate([poses_to_local(world[:, :3], global_pose(origin_frame)), boxes[:, 3:]], 1)
-    for label, classes in BOX_CLASSES:
-        raster.fill_boxes(canvas, grid, boxes[np.isin(names, classes)], label)
-    return grid.raster(canvas).astype(np.int64)
+    return targets.bev_semantic(map_layers, raster.bev_grid(profile), boxes, names)

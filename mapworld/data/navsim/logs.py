@@ -24,7 +24,6 @@ DATA_ROOT_ENV = "OPENSCENE_DATA_ROOT"
 MAPS_ROOT_ENV = "NUPLAN_MAPS_ROOT"
 NUM_HISTORY_FRAMES = 4  # navsim SceneFilter default (dataloader.py / dataclasses.py)
 NUM_FUTURE_FRAMES = 10
-FRAME_INTERVAL_S = 0.5  # logs are nuPlan at 2 Hz (OpenScene --sample-interval 10 on 20 Hz)
 CAMERAS = ("CAM_F0", "CAM_L0", "CAM_L1", "CAM_L2", "CAM_R0", "CAM_R1", "CAM_R2", "CAM_B0")
 
 # Frame-dict keys the reader uses, each with where it is defined: written by OpenDriveLab/OpenScene@7286074

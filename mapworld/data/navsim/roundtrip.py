@@ -86,15 +86,15 @@ def scores_of(sample: dict) -> dict[str, float]:
     """PDMS and EPDMS of the logged expert and of constant velocity on one sample (the metric suite)."""
     import torch
 
+    from ...metrics.reference import reference_plan
     from ...metrics.scorer import score_plans
-    from ...models import create_model
     from ..contract import collate, to_torch
 
     batch = collate([to_torch(sample)])
     out = {}
     with torch.no_grad():
         for name in ("human", "constant_velocity"):
-            plan = create_model(name).plan(batch)["trajectory"]
+            plan = reference_plan(name, batch)[0].float()  # as the zoo's reference planners plan
             s = score_plans(plan, batch["scene"])
             out[f"{name}.pdms"], out[f"{name}.epdms"] = float(s["pdms"][0]), float(s["epdms"][0])
     return out

@@ -24,24 +24,15 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-from ..world import expert, raster
-from ..world.generator import (
-    AGENT_CLASSES,
-    HORIZON_STEPS,
-    MAX_LIGHTS,
-    NO_VERTEX,
-    PAST_STEPS,
-    ROUTE_VERTICES,
-    SCENE_GRID,
-    route_points,
-)
-from ..world.geometry import poses_to_local, to_local, wrap_angle
+from ...core import raster
+from ...core.ego import ego_states
+from ...core.geometry import poses_to_local, to_local, wrap_angle
+from ...core.scene import AGENT_CLASSES, MAX_LIGHTS, NO_VERTEX, ROUTE_VERTICES, SCENE_GRID, route_points
+from ...core.timegrid import DT, FRAME_INTERVAL_S, FRAME_STEPS, HORIZON_STEPS, PAST_STEPS
 from . import maps
 from .features import annotation_boxes, boxes_to_global
-from .logs import FRAME_INTERVAL_S, global_pose
+from .logs import global_pose
 
-DT = 0.1
-STEPS_PER_FRAME = int(round(FRAME_INTERVAL_S / DT))
 # map objects within this square half-side: the whole scene raster (its far corners are 118 m away).
 # NAVSIM's metric cache uses 100 m; what lies between is beyond the reach of a 4 s plan.
 MAP_RADIUS = 120.0
@@ -76,7 +67,7 @@ def agent_tracks(frames: list[dict], h: int, origin: np.ndarray, max_agents: int
     ``agent_velocity`` (A, 2), the logged velocity at t = 0 in the frame of ``origin``."""
     seen: dict[str, list] = {}
     c, s = np.cos(origin[2]), np.sin(origin[2])
-    for k in range(h, min(h + HORIZON_STEPS // STEPS_PER_FRAME + 1, len(frames))):
+    for k in range(h, min(h + HORIZON_STEPS // FRAME_STEPS + 1, len(frames))):
         world, names, tracks, velocities = frame_boxes_global(frames[k])
         for box, name, track, v in zip(world, names, tracks, velocities, strict=True):
             local_v = (c * v[0] + s * v[1], -s * v[0] + c * v[1])
@@ -237,7 +228,7 @@ def map_context(nuplan_map: maps.NuPlanMap, frames: list[dict], h: int,
     drivable_sd = raster.signed_distance(drivable, g, origin, raster.boundary_index(shapely.union_all(drivable_polys)))
     route_sd = raster.signed_distance(route_area, g, origin, raster.boundary_index(shapely.union_all(on_route)))
     # lights: on-route connectors named in any frame's traffic_lights, numbered in order of appearance
-    frame_steps = range(h, min(h + HORIZON_STEPS // STEPS_PER_FRAME + 1, len(frames)))
+    frame_steps = range(h, min(h + HORIZON_STEPS // FRAME_STEPS + 1, len(frames)))
     lit: list[str] = []
     route_conn_set = set(route_conn_ids)
     for k in frame_steps:
@@ -250,7 +241,7 @@ def map_context(nuplan_map: maps.NuPlanMap, frames: list[dict], h: int,
         raster.fill_each(light_id, [g.pixels(to_local(r, origin)) for r in raster.polygon_rings([conn_polygon[conn]])], i + 1)
     light_red = np.zeros((MAX_LIGHTS, HORIZON_STEPS), bool)
     for t in range(HORIZON_STEPS):
-        k = min(h + t // STEPS_PER_FRAME, len(frames) - 1)
+        k = min(h + t // FRAME_STEPS, len(frames) - 1)
         red = {str(int(c)) if not isinstance(c, str) else c for c, is_red in frames[k]["traffic_lights"] if is_red}
         for i, conn in enumerate(lit):
             light_red[i, t] = conn in red
@@ -278,7 +269,7 @@ def ego_context(frames: list[dict], h: int, first: int) -> dict[str, np.ndarray]
     ``first`` is the earliest log frame used (history); velocities and accelerations are the frames'
     ``ego_dynamic_state`` (interpolated between frames), steering and yaw rates derived from the poses.
     """
-    idx = range(first, min(h + HORIZON_STEPS // STEPS_PER_FRAME + 1, len(frames)))
+    idx = range(first, min(h + HORIZON_STEPS // FRAME_STEPS + 1, len(frames)))
     times = np.array([(k - h) * FRAME_INTERVAL_S for k in idx])
     poses = np.stack([global_pose(frames[k]) for k in idx])
     dynamic = np.stack([np.asarray(frames[k]["ego_dynamic_state"], np.float64)[:4] for k in idx])
@@ -288,7 +279,7 @@ def ego_context(frames: list[dict], h: int, first: int) -> dict[str, np.ndarray]
     accel = np.interp(t, times, dynamic[:, 2])
     origin = global_pose(frames[h])
     now = PAST_STEPS - 1
-    states = expert.ego_states(p10, speed, accel, range(0, now + 1), origin)
+    states = ego_states(p10, speed, accel, range(0, now + 1), origin)
     # body-frame velocity and acceleration as logged (NAVSIM's EgoState.build_from_rear_axle takes them)
     states[:, 3:7] = np.stack([np.interp(t[:now + 1], times, dynamic[:, c]) for c in range(4)], 1)
     return {

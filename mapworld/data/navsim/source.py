@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 from torch.utils.data import Dataset
 
+from ...core.profiles import get_profile
 from ..contract import ContractError, Dims, to_torch, validate
-from ..datamodule import DataSource
-from ..profiles import get_profile
+from ..source import DataSource
 from . import features as F
 from . import maps
 from .logs import (

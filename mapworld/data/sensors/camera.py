@@ -10,15 +10,18 @@ gradient above the horizon. Traffic-light lamps are emissive (unshaded).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
-from ..profiles import CROP_ROWS, NATIVE_H, CameraConfig, SensorProfile
-from ..world import maps
-from ..world.geometry import cumulative_length, offset
-from ..world.raster import Grid, RingSet, fill, polygon_rings, polylines
+from ...core.geometry import cumulative_length, offset
+from ...core.profiles import CROP_ROWS, NATIVE_H, CameraConfig, SensorProfile
+from ...core.raster import Grid, RingSet, fill, polygon_rings, polylines
 from .scene3d import LAMP, Prisms
+
+if TYPE_CHECKING:  # the sensors render any map with the world's RoadMap fields
+    from ..world import maps
 
 NEAR = 0.3  # m
 GRASS, WALKWAY, ASPHALT, PARKING = (70, 105, 50), (165, 165, 160), (68, 68, 72), (82, 82, 86)

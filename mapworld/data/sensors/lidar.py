@@ -1,4 +1,4 @@
-"""A spinning LiDAR ray cast against vertical prisms and the ground, and TransFuser's LiDAR feature.
+"""A spinning LiDAR ray cast against vertical prisms and the ground (its feature: :func:`mapworld.core.targets.lidar_histogram`).
 
 Every azimuth column of a spinning LiDAR shares one horizontal direction, so a ray meets
 a vertical prism where its horizontal line enters the prism's footprint (Cyrus-Beck
@@ -11,13 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..profiles import LidarConfig
+from ...core.profiles import LidarConfig
 from .scene3d import INTENSITY, Prisms
 
-SPLIT_HEIGHT = 0.2  # TransFuser lidar_split_height
-MAX_HEIGHT = 100.0  # TransFuser max_height_lidar
-HIST_MAX_PER_PIXEL = 5  # TransFuser hist_max_per_pixel
-HALF_EXTENT = 32.0  # TransFuser lidar_min/max_x/y
 GROUND_INTENSITY = 0.1
 
 
@@ -102,29 +98,3 @@ def cast(prisms: Prisms, rig: LidarConfig, rng: np.random.Generator) -> np.ndarr
     pts = np.stack([o[0] + horizontal * direction[ai, 0], o[1] + horizontal * direction[ai, 1],
                     rig.z + r3 * np.sin(elev[bi]), intensity, bi.astype(float), np.zeros(kind.size)])
     return pts.astype(np.float32)
-
-
-def lidar_histogram(points: np.ndarray, pixels_per_meter: float) -> np.ndarray:
-    """TransFuser's LiDAR feature (1, X, Y) float32 from a (6, N) cloud.
-
-    Points with z < 100 m and above the 0.2 m split height are binned over +-32 m on both
-    axes (axis 1: x from -32 to 32 m, axis 2: y), counts clipped at 5 and divided by 5.
-    Like ``np.histogramdd``, the last bin includes its right edge.
-    """
-    n = int(round(2 * HALF_EXTENT * pixels_per_meter))
-    x, y, z = points[0], points[1], points[2]
-    above = (z < MAX_HEIGHT) & (z > SPLIT_HEIGHT)
-    # np.histogramdd's binning, to the last bit: searchsorted on the linspace edges
-    edges = np.linspace(-HALF_EXTENT, HALF_EXTENT, n + 1)
-    ix = np.searchsorted(edges, x, side="right") - 1
-    iy = np.searchsorted(edges, y, side="right") - 1
-    ix[x == edges[-1]] = n - 1
-    iy[y == edges[-1]] = n - 1
-    ok = above & (ix >= 0) & (ix < n) & (iy >= 0) & (iy < n)
-    counts = np.bincount(ix[ok] * n + iy[ok], minlength=n * n).reshape(n, n)
-    return lidar_feature_from_counts(np.minimum(counts, HIST_MAX_PER_PIXEL).astype(np.uint8))
-
-
-def lidar_feature_from_counts(clipped: np.ndarray) -> np.ndarray:
-    """Clipped counts (X, Y) uint8 -> feature (1, X, Y) float32; the cache stores the counts."""
-    return (clipped.astype(np.float32) / np.float32(HIST_MAX_PER_PIXEL))[None]

@@ -8,15 +8,18 @@ the stop lines of signalised approaches and show the current state of their ligh
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..world.geometry import box_corners, cumulative_length, headings, to_local, wrap_angle
-from ..world.maps import RoadMap
+from ...core.geometry import box_corners, cumulative_length, headings, to_local, wrap_angle
+
+if TYPE_CHECKING:  # the sensors render any map with the world's RoadMap fields
+    from ..world.maps import RoadMap
 
 # prism kinds (for intensities, colours and tests)
 VEHICLE, PEDESTRIAN, CONE, BARRIER, SIGN, GENERIC, BUILDING, POLE, LIGHT_HOUSING, LAMP = range(10)
-# agent class (generator.AGENT_CLASSES) -> prism kind
+# agent class (mapworld.core.scene.AGENT_CLASSES) -> prism kind
 _AGENT_KIND = {1: VEHICLE, 2: PEDESTRIAN, 3: VEHICLE, 4: CONE, 5: BARRIER, 6: SIGN, 7: GENERIC}
 _HEIGHT = {PEDESTRIAN: 1.75, CONE: 0.7, BARRIER: 1.0, SIGN: 1.6, GENERIC: 1.0}
 INTENSITY = np.array([0.5, 0.3, 0.9, 0.6, 0.8, 0.3, 0.2, 0.4, 0.5, 0.9], np.float32)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
+from ...core.ego import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
+from ...core.geometry import box_corners
 from ...metrics.comfort import poses_are_comfortable
-from .geometry import box_corners
-from .scenarios import EGO_CENTER_SHIFT, EGO_LENGTH, EGO_WIDTH
 
 
 def ego_corners(poses: np.ndarray) -> np.ndarray:

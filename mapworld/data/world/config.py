@@ -11,6 +11,8 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass, field, fields
 
+from ...core.timegrid import FUTURE_BEV_HORIZONS
+
 # 2: drivable shoulders, junction corners and stop lines, NAVSIM-calibrated scenarios;
 # 3: targets.future_frame_bev_semantic (the future frame's BEV map in the expert's future pose);
 # 4: the devkit's initial state (steering and yaw rate 0), scene.prev_scored
@@ -109,7 +111,7 @@ class WorldConfig:
     ood_size: int = 2000
     scenario_weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_SCENARIO_WEIGHTS))
     k_gt: int = 6
-    future_bev_horizons: tuple[float, ...] = (2.0, 4.0)
+    future_bev_horizons: tuple[float, ...] = FUTURE_BEV_HORIZONS
     max_agents: int = 64
     stats: WorldStats = field(default_factory=WorldStats)
     ood_stats: WorldStats = field(default_factory=lambda: OOD_STATS)

@@ -16,32 +16,22 @@ from dataclasses import dataclass, replace
 import numpy as np
 import shapely
 
+from ...core import raster, targets
+from ...core.ego import EGO_CENTER_SHIFT, driving_command, ego_state, ego_states
+from ...core.geometry import poses_to_local, rigid_poses, to_local, wrap_angle
+from ...core.profiles import SensorProfile, get_profile
+from ...core.scene import AGENT_CLASSES, MAX_LIGHTS, SCENE_GRID, route_points
+from ...core.targets import lidar_histogram, nearest_vehicle_targets
+from ...core.timegrid import FRAME_STEPS, HORIZON_STEPS, NUM_HISTORY, NUM_TRAJECTORY, PAST_STEPS
 from .. import sensors
-from ..profiles import SensorProfile, get_profile
-from . import checks, expert, raster
+from . import checks, expert
 from .config import SCENARIO_TYPES, SPLITS, WORLD_VERSION, WorldConfig, check_split
-from .geometry import poses_to_local, rigid_poses, to_local, wrap_angle
-from .maps import STATIC_CLASSES
-from .scenarios import EGO_CENTER_SHIFT, Plan, build
+from .scenarios import Plan, build
 from .traffic import DT, K_NOW, N_STEPS, Rollout, Simulator, step_index
 
-NUM_HISTORY = 4  # frames at 2 Hz: t = -1.5, -1.0, -0.5, 0
-NUM_TRAJECTORY = 8  # poses at 0.5 ... 4.0 s
-FRAME_STEPS = 5  # 2 Hz frames in 10 Hz steps
 FUTURE_K = [K_NOW + FRAME_STEPS * (i + 1) for i in range(NUM_TRAJECTORY)]  # steps of targets.trajectory
 MAX_ATTEMPTS = 40
-NUM_TARGET_AGENTS = 30
-AGENT_RANGE = 32.0  # NAVSIM TransFuser: vehicles within +-32 m
-HORIZON_STEPS = 51  # scene arrays at 10 Hz over 0 .. 5 s
-PAST_STEPS = 16  # ego past at 10 Hz: -1.5 .. 0 s
-MAX_LIGHTS = 8
-ROUTE_POINTS = 200  # route centerline at 1 m, from 20 m behind the ego
-ROUTE_VERTICES = 256  # arclengths of the centerline's own vertices kept (PDM-Closed's corridor ends at them)
-NO_VERTEX = 1e6  # padding of scene.route_vertex_s
-SCENE_GRID = raster.Grid(x0=-24.0, y0=-56.0, height=512, width=448, res=0.25)
 
-# agent classes in scene arrays (0 = padding), NAVSIM's annotation names
-AGENT_CLASSES = ("none", "vehicle", "pedestrian", "bicycle") + STATIC_CLASSES
 _SPLIT_CODE = {s: i + 1 for i, s in enumerate(SPLITS)}
 CHECK_FROM = step_index(-2.0)  # checks cover the earliest observation (prev history) ...
 CHECK_TO = N_STEPS - 1  # ... to 5 s
@@ -178,7 +168,7 @@ class EmbeddedWorld:
                 "ego_status": status(k_prev),
                 "history": history(k_prev),
                 "pose": poses_to_local(ego[k_prev], origin).astype(np.float32),
-                "ego_state": expert.ego_state(ego, speed, accel, k_prev),
+                "ego_state": ego_state(ego, speed, accel, k_prev),
             }
             if self.sensors:
                 features["prev"].update(rig.features(k_prev, self.rng(split, index, attempt, stream=5)))
@@ -197,7 +187,7 @@ class EmbeddedWorld:
         """``features.ego_status`` (8,) at step ``k``: the driving command toward the route leg, and the
         body-frame rear-axle velocity (v, 0) and acceleration (a, v * yaw rate)."""
         line = self._route_line(plan.scene.roadmap, plan, float(roll.s[0, k]))
-        cmd = expert.driving_command(line, ego[k])
+        cmd = driving_command(line, ego[k])
         yaw_rate = np.gradient(np.unwrap(ego[:, 2]), DT)[k]
         v, a = roll.v[0], roll.a[0]
         return np.concatenate([cmd, [v[k], 0.0, a[k], v[k] * yaw_rate]]).astype(np.float32)
@@ -275,25 +265,17 @@ class EmbeddedWorld:
 
     def bev_map_layers(self, plan: Plan, origin: np.ndarray) -> np.ndarray:
         """Classes 1-3 of NAVSIM's BEV map (road, walkways, centerline): the static part."""
-        grid, p = self._bev_grid(), self.profile
-        canvas = grid.canvas()
-        geo = self._geometry(plan.scene.roadmap)
-        pix = geo.rings.pixels(grid, origin)
-        raster.fill_each(canvas, geo.rings.select(pix, "road"), 1)  # each map object, as NAVSIM's masks
-        raster.fill_each(canvas, geo.rings.select(pix, "walkways"), 2)
-        thickness = max(int(round(0.5 / p.bev_resolution)), 1)  # 2 px at 0.25 m, as NAVSIM
-        raster.polylines(canvas, geo.rings.select(pix, "centerlines"), 3, thickness)
-        return grid.raster(canvas)
+        grid = self._bev_grid()
+        rings = self._geometry(plan.scene.roadmap).rings
+        pix = rings.pixels(grid, origin)
+        return targets.bev_map_layers(grid, rings.select(pix, "road"), rings.select(pix, "walkways"),
+                                      rings.select(pix, "centerlines"), self.profile.bev_resolution)
 
     def bev_semantic(self, map_layers: np.ndarray, agents: Agents, k: int, origin: np.ndarray) -> np.ndarray:
         """NAVSIM's 7-class BEV map at step ``k``, painted in class order (later classes overwrite)."""
-        grid = self._bev_grid()
-        canvas = grid.canvas_of(map_layers)
-        boxes = _local_boxes(agents, k, origin)
-        for label, classes in ((4, range(4, len(AGENT_CLASSES))), (5, (1,)), (6, (2,))):
-            sel = np.isin(agents.cls, list(classes)) & agents.valid[k]
-            raster.fill_boxes(canvas, grid, boxes[sel], label)
-        return grid.raster(canvas).astype(np.int64)
+        valid = agents.valid[k]
+        names = np.asarray(AGENT_CLASSES)[agents.cls[valid]]
+        return targets.bev_semantic(map_layers, self._bev_grid(), _local_boxes(agents, k, origin)[valid], names)
 
     def scene_context(self, plan: Plan, sim: Simulator, roll: Rollout, agents: Agents, ego: np.ndarray,
                       origin: np.ndarray) -> dict:
@@ -378,9 +360,9 @@ class EmbeddedWorld:
             "agent_moving": out_moving,
             "agent_velocity": out_velocity,
             "speed_limit": np.array([plan.intent.speed_limit], np.float32),
-            "ego_state": expert.ego_state(ego, roll.v[0], roll.a[0], K_NOW),
+            "ego_state": ego_state(ego, roll.v[0], roll.a[0], K_NOW),
             "ego_past": poses_to_local(ego[K_NOW - PAST_STEPS + 1:K_NOW + 1], origin).astype(np.float32),
-            "ego_past_states": expert.ego_states(ego, roll.v[0], roll.a[0], range(K_NOW - PAST_STEPS + 1, K_NOW),
+            "ego_past_states": ego_states(ego, roll.v[0], roll.a[0], range(K_NOW - PAST_STEPS + 1, K_NOW),
                                                  origin),
             "expert_future": poses_to_local(ego[K_NOW:K_NOW + HORIZON_STEPS], origin).astype(np.float32),
             "prev_scored": np.array([True]),  # a world sample carries its earlier frame (the export scores both)
@@ -412,20 +394,7 @@ class SensorRig:
     def features(self, k: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
         image, points = self.raw(k, rng)
         return {"camera": sensors.camera_feature(image),
-                "lidar": sensors.lidar_histogram(points, self.profile.lidar_pixels_per_meter)}
-
-
-def nearest_vehicle_targets(vehicles_local: np.ndarray) -> dict[str, np.ndarray]:
-    """NAVSIM TransFuser's ``agent_states`` (30, 5) / ``agent_labels`` (30,) from vehicle boxes (N, 5) in the
-    ego frame: those within +-32 m on both axes, nearest first, zero-padded."""
-    keep = (np.abs(vehicles_local[:, 0]) <= AGENT_RANGE) & (np.abs(vehicles_local[:, 1]) <= AGENT_RANGE)
-    near = vehicles_local[keep]
-    order = np.argsort(np.hypot(near[:, 0], near[:, 1]), kind="stable")[:NUM_TARGET_AGENTS]
-    states = np.zeros((NUM_TARGET_AGENTS, 5), np.float32)
-    labels = np.zeros(NUM_TARGET_AGENTS, bool)
-    states[: len(order)] = near[order]
-    labels[: len(order)] = True
-    return {"agent_states": states, "agent_labels": labels}
+                "lidar": lidar_histogram(points, self.profile.lidar_pixels_per_meter)}
 
 
 def _as_poses(points: np.ndarray) -> np.ndarray:
@@ -436,30 +405,6 @@ def _as_poses(points: np.ndarray) -> np.ndarray:
 def _local_boxes(agents: Agents, k, origin: np.ndarray) -> np.ndarray:
     b = agents.boxes[k]
     return np.concatenate([to_local(b[..., :2], origin), wrap_angle(b[..., 2:3] - origin[2]), b[..., 3:5]], -1)
-
-
-def route_points(line: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``scene.route`` / ``route_valid``: a global centerline (N, 2) of concatenated lane baselines resampled
-    every 1 m from 20 m behind its point nearest the ego, as poses in the frame of ``origin``; headings
-    interpolated linearly between the vertices' :func:`~.geometry.baseline_headings`, as PDM-Closed's
-    ``PDMPath`` interpolates its discrete centerline. Also ``scene.route_vertex_s``: the arclengths along
-    ``scene.route`` of the line's vertices (:data:`NO_VERTEX` padded), where ``PDMPath.substring`` cuts."""
-    from .geometry import baseline_headings, cumulative_length
-
-    cum = cumulative_length(line)
-    i = int(np.argmin(np.sum((line - origin[:2]) ** 2, axis=1)))
-    s = cum[i] - 20.0 + np.arange(ROUTE_POINTS, dtype=float)
-    valid = (s >= 0) & (s <= cum[-1])
-    sc = np.clip(s, 0, cum[-1])
-    pts = np.stack([np.interp(sc, cum, line[:, 0]), np.interp(sc, cum, line[:, 1])], 1)
-    h = np.interp(sc, cum, np.unwrap(baseline_headings(line)))
-    local = poses_to_local(np.concatenate([pts, h[:, None]], 1), origin).astype(np.float32)
-    local[~valid] = 0
-    at = np.unique(cum - s[0])
-    at = at[(at >= 0) & (at <= ROUTE_POINTS - 1)][:ROUTE_VERTICES]
-    vertex_s = np.full(ROUTE_VERTICES, NO_VERTEX, np.float32)
-    vertex_s[:len(at)] = at
-    return local, valid, vertex_s
 
 
 @dataclass

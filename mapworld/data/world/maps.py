@@ -14,9 +14,8 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString, MultiPoint, Polygon
 
-from .geometry import bezier, cumulative_length, headings, offset, resample
+from ...core.geometry import bezier, cumulative_length, headings, offset, resample
 
-STATIC_CLASSES = ("traffic_cone", "barrier", "czone_sign", "generic_object")
 AMBER_S = 3.0
 STEP = 2.0  # m between centerline vertices of roads (junction connectors: 1 m)
 ROAD_START = 150.0  # m of road before the map origin

@@ -7,9 +7,9 @@ from collections import Counter
 
 import numpy as np
 
+from ...core.geometry import wrap_angle
 from .config import WorldConfig
 from .generator import EmbeddedWorld
-from .geometry import wrap_angle
 
 TURN_DEG = 30.0
 STOP_SPEED = 1.0  # m/s

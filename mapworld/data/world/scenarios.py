@@ -12,9 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...core.ego import EGO_FRONT, EGO_LENGTH, EGO_REAR, EGO_WIDTH
+from ...core.geometry import cumulative_length, curvature
+from ...core.scene import STATIC_CLASSES
 from . import maps
 from .config import WorldStats
-from .geometry import cumulative_length, curvature
 from .traffic import (
     T_START,
     Driver,
@@ -35,10 +37,6 @@ LANE_CHANGE_S = (4.5, 7.0)
 OVERTAKE_S = (4.0, 6.0)
 CHANGE_MIDPOINT_S = (1.2, 3.0)
 
-# Chrysler Pacifica, NAVSIM's ego (get_pacifica_parameters): rear axle is the reference
-EGO_LENGTH, EGO_WIDTH, EGO_FRONT, EGO_REAR = 5.176, 2.297, 4.049, 1.127
-EGO_WHEEL_BASE = 3.089
-EGO_CENTER_SHIFT = EGO_FRONT - EGO_LENGTH / 2  # rear axle -> box centre, 1.4605 m
 
 
 @dataclass
@@ -222,7 +220,7 @@ def walkway_objects(rng: np.random.Generator, m: maps.RoadMap, centre: np.ndarra
         line = lines[int(rng.integers(len(lines)))]
         i = int(rng.integers(len(line) - 1))
         h = float(np.arctan2(*(line[i + 1] - line[i])[::-1]))
-        cls = maps.STATIC_CLASSES.index("generic_object" if rng.random() < 0.7 else "czone_sign")
+        cls = STATIC_CLASSES.index("generic_object" if rng.random() < 0.7 else "czone_sign")
         out.append([line[i, 0], line[i, 1], h, float(rng.uniform(0.5, 1.5)), float(rng.uniform(0.4, 0.8)), cls])
     return out
 
@@ -357,10 +355,10 @@ def _road_plan(rng, stats, scenario_type: str, *, curved=False, min_lanes=1, cro
                 for du in np.arange(0.0, 8.5, 2.0):
                     p = _lane_point(m, lane.id, u_obs + du)
                     h = _lane_heading(m, lane.id, u_obs + du)
-                    statics.append([p[0], p[1], h, 0.4, 0.4, maps.STATIC_CLASSES.index("traffic_cone")])
+                    statics.append([p[0], p[1], h, 0.4, 0.4, STATIC_CLASSES.index("traffic_cone")])
                 p = _lane_point(m, lane.id, u_obs + 6.0)
                 statics.append([p[0], p[1], _lane_heading(m, lane.id, u_obs + 6.0) + np.pi / 2,
-                                m.lanes[lane.id].width * 0.7, 0.5, maps.STATIC_CLASSES.index("barrier")])
+                                m.lanes[lane.id].width * 0.7, 0.5, STATIC_CLASSES.index("barrier")])
             info["obstacle_u"] = u_obs
     ego_s_init, ego_v_init = _ego_start(v_now, s_now)
     lights = light_states(m)

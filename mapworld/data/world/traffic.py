@@ -29,10 +29,10 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString
 
-from .geometry import _central_difference, cumulative_length, headings, resample
+from ...core.geometry import _central_difference, cumulative_length, headings, resample
+from ...core.timegrid import DT
 from .maps import RoadMap
 
-DT = 0.1
 T_START = -3.0  # simulation start (s); 1 s of warm-up before the earliest observation
 T_END = 5.0
 N_STEPS = int(round((T_END - T_START) / DT)) + 1  # 81 states
