@@ -65,7 +65,7 @@ if names:
     model = mapworld.load_pretrained(names[0])
     print(f"loaded release {names[0]}")
 else:
-    from mapworld.cli import lightning_cli
+    from mapworld.lightning_cli import lightning_cli
 
     seconds = int(float(os.environ.get("MAPWORLD_NOTEBOOK_TRAIN_S", "60")))
     max_time = f"{seconds // 86400:02d}:{seconds // 3600 % 24:02d}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"

@@ -13,8 +13,8 @@ import threading
 import torch
 import yaml
 
-from mapworld.cli import lightning_cli
 from mapworld.hub import export_release
+from mapworld.lightning_cli import lightning_cli
 
 ROOT = pathlib.Path(__file__).parents[1]
 TINY = str(ROOT / "configs" / "data" / "world_tiny.yaml")

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from mapworld.cli import data_from_configs, main
+from mapworld.cli import main
 from mapworld.data.contract import collate, to_torch
 from mapworld.data.datamodule import WorldSource
 from mapworld.data.world import EmbeddedWorld, WorldConfig
+from mapworld.lightning_cli import data_from_configs
 from mapworld.models import create_model
 from mapworld.models.anchors import anchor_path, cluster_anchors, load_anchors, write_anchors
 from mapworld.models.diffusiondrive import TruncatedDDIM, denormalise_xy, normalise_xy
@@ -91,7 +92,7 @@ def test_missing_anchors_stop_fit_with_the_command(tmp_path):
 
 
 def test_the_model_loads_the_anchors_of_its_training_split():
-    from mapworld.cli import lightning_cli
+    from mapworld.lightning_cli import lightning_cli
 
     cli = lightning_cli(["--config", str(ROOT / "zoo" / "diffusiondrive.yaml"), "--config", TINY], run=False)
     source = cli.datamodule.source
@@ -186,7 +187,7 @@ def test_extra_starts_from_the_constant_velocity_extrapolation_with_one_mode(bat
 
 def test_diffusion_noise_bench_sees_an_untrained_plan_inherit_its_start_noise(tmp_path):
     from mapworld.bench import bench_diffusion_noise
-    from mapworld.cli import lightning_cli
+    from mapworld.lightning_cli import lightning_cli
 
     configs = [str(ROOT / "zoo" / "diffusiondrive.yaml"), TINY]
     model = lightning_cli([a for c in configs for a in ("--config", c)], run=False).model

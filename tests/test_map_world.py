@@ -8,9 +8,9 @@ import torch
 import yaml
 from helpers import overfit
 
-from mapworld.cli import lightning_cli
 from mapworld.data.contract import collate, to_torch
 from mapworld.data.world import EmbeddedWorld, WorldConfig
+from mapworld.lightning_cli import lightning_cli
 from mapworld.metrics.multimodal import COVERAGE_RADIUS, scene_metrics, true_futures
 from mapworld.models import create_model
 from mapworld.models.losses import path_integral_loss

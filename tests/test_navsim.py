@@ -216,8 +216,9 @@ def test_fit_and_test_run_on_navsim_data(navsim_root, tmp_path):
 def test_the_shipped_navsim_config_trains_with_the_published_recipe(navsim_root, tmp_path, monkeypatch, capsys):
     """configs/navsim.yaml over zoo entries, on the fixture: token lists in navsim's scene-filter layout
     under NAVSIM_DEVKIT_ROOT, data roots from the environment; the recipe sets the published values."""
-    from mapworld.cli import lightning_cli, main
+    from mapworld.cli import main
     from mapworld.data.navsim.source import SCENE_FILTERS
+    from mapworld.lightning_cli import lightning_cli
 
     filters = tmp_path / "navsim_clone" / SCENE_FILTERS
     filters.mkdir(parents=True)

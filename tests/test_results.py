@@ -24,7 +24,7 @@ def _scenes(path: str) -> list[dict]:
 @pytest.mark.skipif(not RECORDS, reason="no leaderboard runs committed under results/")
 @pytest.mark.parametrize("record", RECORDS, ids=[str(p.parent.relative_to(ROOT / "results")) for p in RECORDS])
 def test_committed_run_records_match_the_configs_and_cover_the_split(record, monkeypatch):
-    from mapworld.cli import data_from_configs
+    from mapworld.lightning_cli import data_from_configs
 
     monkeypatch.chdir(ROOT)
     r = json.loads(record.read_text())

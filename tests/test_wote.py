@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from mapworld.cli import data_from_configs, main
+from mapworld.cli import main
 from mapworld.data.contract import collate, to_torch
 from mapworld.data.world import EmbeddedWorld, WorldConfig
+from mapworld.lightning_cli import data_from_configs
 from mapworld.metrics.pdm_closed import pdm_closed
 from mapworld.metrics.scorer import candidate_scores, score_plans
 from mapworld.models import create_model

@@ -117,7 +117,7 @@ def test_two_process_ddp_fit_and_unrepeated_evaluation(tmp_path):
 
 
 def test_model_profile_follows_the_data_and_a_mismatch_stops_before_running(capsys):
-    from mapworld.cli import lightning_cli
+    from mapworld.lightning_cli import lightning_cli
 
     cli = lightning_cli(["--config", str(ROOT / "zoo" / "transfuser.yaml"), "--config", TINY], run=False)
     assert cli.model.profile == "tiny" and cli.model.hparams.profile == "tiny"
