@@ -404,3 +404,65 @@ def bench_diffusion_noise(configs: list[str], ckpt: str, scales: tuple[float, ..
     finally:
         model.diffusion.add_noise = add_noise
     return result
+
+
+def _digest(value, h=None, prefix: str = "") -> str:
+    """sha256 over a nested dict of arrays and scalars: every key path, dtype, shape and byte."""
+    import hashlib
+
+    h = h or hashlib.sha256()
+    if isinstance(value, dict):
+        for key in sorted(value):
+            _digest(value[key], h, f"{prefix}.{key}")
+    elif isinstance(value, np.ndarray):
+        h.update(f"{prefix}:{value.dtype}:{value.shape}".encode())
+        h.update(np.ascontiguousarray(value).tobytes())
+    else:
+        h.update(f"{prefix}={value!r}".encode())
+    return h.hexdigest()
+
+
+def bench_fingerprint(seed: int = 0, scenes: int = 200, against: str | None = None) -> dict:
+    """What a behaviour-preserving change must leave as it was, as hashes: one sample of every scenario
+    type in every split (tiny profile, cameras, LiDAR and the future frame's sensors on; two per split at
+    the default profile), and the per-scene CSV of the three reference planners scored on ``scenes``
+    val scenes. ``against``: the JSON of an earlier run (e.g. on the commit before a refactor); the
+    result then lists what differs (``equal`` true when nothing does)."""
+    import hashlib
+    import tempfile
+
+    from .data.world import SCENARIO_TYPES, SPLITS
+    from .data.world.config import WORLD_VERSION
+    from .metrics.reference import PLANNERS
+    from .scoring import score_planner
+
+    plain = EmbeddedWorld(WorldConfig(seed=seed), "tiny")
+    samples, keys = {}, {}
+    for profile, per_split in (("tiny", len(SCENARIO_TYPES)), ("default", 2)):
+        world = EmbeddedWorld(WorldConfig(seed=seed), profile, sensors=True, future_sensors=True)
+        for split in SPLITS:
+            first: dict[str, int] = {}
+            for i in range(world.config.size(split)):
+                first.setdefault(plain.sample(split, i)["meta"]["scenario_type"], i)
+                if len(first) == per_split:
+                    break
+            for kind, i in sorted(first.items()):
+                sample = world.sample(split, i)
+                samples[f"{profile}/{split}/{i}/{kind}"] = _digest(sample)
+                keys.setdefault(profile, sorted(f"{g}.{k}" for g in sample for k in sample[g]))
+    scores = {}
+    for planner in PLANNERS:
+        with tempfile.TemporaryDirectory() as out:
+            score_planner(planner, n=scenes, seed=seed, out=out, workers=2)
+            scores[planner] = hashlib.sha256((Path(out) / "per_scene.csv").read_bytes()).hexdigest()
+    result = {"benchmark": "fingerprint", "world_version": WORLD_VERSION, "seed": seed, "samples": samples,
+              "keys": keys, "scores": scores}
+    if against:
+        before = json.loads(Path(against).read_text().strip().splitlines()[-1])
+        differ = [f"samples.{k}" for k in sorted(set(samples) | set(before["samples"]))
+                  if samples.get(k) != before["samples"].get(k)]
+        differ += [f"keys.{p}" for p in sorted(set(keys) | set(before["keys"])) if keys.get(p) != before["keys"].get(p)]
+        differ += [f"scores.{p}" for p in sorted(set(scores) | set(before["scores"]))
+                   if scores.get(p) != before["scores"].get(p)]
+        result.update(against=str(against), differ=differ, equal=not differ)
+    return result

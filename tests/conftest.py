@@ -1,11 +1,20 @@
 import multiprocessing as mp
 import os
+import shutil
 import sys
 
 import numpy as np
 import pytest
+import torch
+from filelock import FileLock
 
 sys.path.insert(0, os.path.dirname(__file__))
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # pytest-xdist runs one worker per core (pyproject's addopts): one intra-op thread each, and the
+    # processes a test starts inherit it, so the workers do not oversubscribe the cores
+    os.environ["OMP_NUM_THREADS"] = "1"
+    torch.set_num_threads(1)
 
 import helpers  # noqa: E402
 
@@ -13,6 +22,12 @@ from mapworld.data.world import EmbeddedWorld, WorldConfig  # noqa: E402
 from mapworld.data.world.report import sample_events  # noqa: E402
 
 CORPUS_SIZE = 1000
+
+
+def pytest_collection_modifyitems(items):
+    """The longest tests (marked ``slow``) first, so that pytest-xdist's workers end together instead of
+    one of them starting a minutes-long test when the other has nothing left."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 def _summarise(index: int) -> dict:
@@ -59,11 +74,20 @@ def data_cache(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("mapworld_cache")
     previous = os.environ.get("MAPWORLD_CACHE")
+    # built once per run: under pytest-xdist the first worker builds the files in the run's shared
+    # temporary folder and every worker copies them into a cache of its own
+    run_temp = tmp_path_factory.getbasetemp()
+    shared = (run_temp.parent if os.environ.get("PYTEST_XDIST_WORKER") else run_temp) / "shared_anchor_files"
+    with FileLock(str(shared) + ".lock"):
+        if not (shared / "complete").is_file():
+            os.environ["MAPWORLD_CACHE"] = str(shared)
+            tiny = os.path.join(os.path.dirname(__file__), "..", "configs", "data", "world_tiny.yaml")
+            main(["anchors", "--k", "20", "--dims", "xy", "--data", tiny, "--workers", "1"])
+            main(["anchors", "--k", "64", "--dims", "xyh", "--data", tiny, "--workers", "1"])
+            main(["anchor-scores", "--k", "64", "--data", tiny, "--workers", "2"])
+            (shared / "complete").touch()
+    shutil.copytree(shared, root, dirs_exist_ok=True, ignore=shutil.ignore_patterns("complete"))
     os.environ["MAPWORLD_CACHE"] = str(root)
-    tiny = os.path.join(os.path.dirname(__file__), "..", "configs", "data", "world_tiny.yaml")
-    main(["anchors", "--k", "20", "--dims", "xy", "--data", tiny, "--workers", "1"])
-    main(["anchors", "--k", "64", "--dims", "xyh", "--data", tiny, "--workers", "1"])
-    main(["anchor-scores", "--k", "64", "--data", tiny, "--workers", "2"])
     yield root
     if previous is None:
         os.environ.pop("MAPWORLD_CACHE", None)

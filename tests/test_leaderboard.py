@@ -34,6 +34,7 @@ def plan_file(tmp_path, monkeypatch):
     return path
 
 
+@pytest.mark.slow
 def test_leaderboard_writes_every_table_resumes_and_reports_failures(plan_file, tmp_path):
     plan = load_plan(str(plan_file))
     records = run(plan, echo=lambda *_: None)

@@ -132,6 +132,7 @@ def multimodal_batch(world):
     return collate([samples[i] for i in chosen])
 
 
+@pytest.mark.slow
 def test_noise_makes_the_modes_cover_the_true_futures_better_than_noise_zero(multimodal_batch):
     """160 steps on targets drawn from each scene's true futures (the log and the K_gt
     alternatives), then the metric suite's multi-modal metrics: with noise 1 the modes are metres
@@ -167,6 +168,7 @@ def test_noise_makes_the_modes_cover_the_true_futures_better_than_noise_zero(mul
     assert scores[1.0]["mm_min_ade_true"] < scores[0.0]["mm_min_ade_true"] - 0.3, scores
 
 
+@pytest.mark.slow
 def test_overfitting_one_batch_drives_the_loss_down(train_batch):
     batch = {g: {k: v[:2] for k, v in train_batch[g].items()} for g in ("features", "targets")}
     torch.manual_seed(0)

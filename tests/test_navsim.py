@@ -356,6 +356,7 @@ EXACT = ("features.ego_status", "features.history", "targets.trajectory", "targe
          "scene.prev_scored")
 
 
+@pytest.mark.slow
 def test_exported_world_reads_back_as_the_world_produced_it():
     """100 varied val samples without sensors and 8 with: export to a NAVSIM root, read back, compare.
 

@@ -79,6 +79,7 @@ def tiny_batch():
     return collate([to_torch(world.sample("train", i)) for i in range(4)])
 
 
+@pytest.mark.slow
 def test_overfitting_one_batch_drives_the_loss_near_zero(tiny_batch):
     """Two samples (one without agents, one with 7), 120 Adam steps. The BEV term keeps a floor at
     the tiny profile (an 8 x 8 top-down map upsampled to 32 x 64 classes)."""

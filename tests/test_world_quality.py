@@ -9,6 +9,8 @@ from mapworld.data.world import SCENARIO_TYPES
 from mapworld.data.world.traffic import K_NOW
 from mapworld.scoring import score_planner
 
+pytestmark = [pytest.mark.xdist_group("val_corpus"), pytest.mark.slow]  # one worker computes the 1 000-sample corpus
+
 
 def test_logged_expert_is_collision_free_drivable_and_comfortable(val_corpus):
     overlap = [c["index"] for c in val_corpus if c["logged"][0]]

@@ -12,6 +12,7 @@ def _bench(args: argparse.Namespace) -> None:
         bench_cache,
         bench_data,
         bench_diffusion_noise,
+        bench_fingerprint,
         bench_latency,
         bench_schedule,
         bench_score,
@@ -20,7 +21,7 @@ def _bench(args: argparse.Namespace) -> None:
         print_result,
     )
 
-    if args.what not in ("sensors", "diffusion-noise", "confidence", "world-model-target") and args.n is None:
+    if args.what not in ("sensors", "diffusion-noise", "confidence", "world-model-target", "fingerprint") and args.n is None:
         args.n = 200
     if args.what != "latency" and args.runs is None:
         args.runs = 3
@@ -29,6 +30,8 @@ def _bench(args: argparse.Namespace) -> None:
             raise ValueError("bench latency: --models <name> [<name> ...] is required (mapworld.list_models())")
         print_result(bench_latency(args.models, profile=args.profile, batch_sizes=tuple(args.batch_sizes),
                                    runs=args.runs or 30, threads=args.threads, backbone=args.backbone))
+    elif args.what == "fingerprint":
+        print_result(bench_fingerprint(seed=args.seed, scenes=args.n or 200, against=args.against))
     elif args.what == "score":
         print_result(bench_score(n=args.n, runs=args.runs, seed=args.seed))
     elif args.what == "sensors":
@@ -91,7 +94,8 @@ def _bench(args: argparse.Namespace) -> None:
 def add_commands(sub) -> None:
     b = sub.add_parser("bench", help="benchmarks; the last line printed is JSON")
     b.add_argument("what", choices=["data", "score", "train", "schedule", "sensors", "latency", "diffusion-noise",
-                                    "navsim-roundtrip", "navsim-official", "confidence", "world-model-target"],
+                                    "navsim-roundtrip", "navsim-official", "confidence", "world-model-target",
+                                    "fingerprint"],
                    help="schedule: fit a zoo config on its default schedule (timed), then test its best checkpoint; "
                         "sensors: PDMS of a checkpoint with the camera or the LiDAR blanked; "
                         "latency: inference ms per sample of registered models, ratios to the last one; "
@@ -99,7 +103,9 @@ def add_commands(sub) -> None:
                         "navsim-roundtrip: export world samples as NAVSIM data, read them back, compare; "
                         "navsim-official: score an export with the official navsim v1.1 / v2.2 and with our suite; "
                         "confidence: does a multi-mode planner's confidence learn (--steps, --n val scenes); "
-                        "world-model-target: MAP-World's world-model CE for the expert vs a candidate 5 m aside")
+                        "world-model-target: MAP-World's world-model CE for the expert vs a candidate 5 m aside; "
+                        "fingerprint: hashes of samples and reference-planner scores, to check that a refactor "
+                        "changes no behaviour (--against an earlier run's output)")
     b.add_argument("--models", nargs="+", help="latency: registered model names; ratios are against the last")
     b.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 8], help="latency: batch sizes")
     b.add_argument("--threads", type=int, default=2, help="latency: intra-op threads for every model")
@@ -134,5 +140,6 @@ def add_commands(sub) -> None:
     b.add_argument("--targets", action="store_true",
                    help="navsim-official: compare TransFuser's targets with navsim's TransfuserTargetBuilder instead")
     b.add_argument("--maps-root", help="navsim-official --targets: the maps (default <root>/maps)")
+    b.add_argument("--against", metavar="FILE", help="fingerprint: an earlier run's output to compare with")
     b.add_argument("--logs", default="val", help="navsim-official --targets: the navsim_logs folder (default val)")
     b.set_defaults(func=_bench)
