@@ -58,5 +58,7 @@ def test_an_old_import_path_still_works_and_names_the_new_one(old, name, new):
         warnings.simplefilter("always")
         value = getattr(module, name)
     assert value is getattr(importlib.import_module(new), name)
-    assert [str(w.message) for w in caught if w.category is DeprecationWarning] == [
+    deprecations = [w for w in caught if w.category is DeprecationWarning]
+    assert [str(w.message) for w in deprecations] == [
         f"{old}.{name} moved to {new}.{name}; the old path goes in the next release"]
+    assert deprecations[0].filename == __file__  # it points at the line that used the old path

@@ -6,14 +6,16 @@ import importlib
 import warnings
 
 
-def moved_module(old: str, new: str):
-    """A module ``__getattr__`` for ``old``, whose contents now live in module ``new``."""
+def moved_module(old: str, new: str, elsewhere: dict[str, str] | None = None):
+    """A module ``__getattr__`` for ``old``, whose contents now live in module ``new`` (the names in
+    ``elsewhere`` in the module it maps them to). The warning points at the caller's line."""
 
     def __getattr__(name: str):
         if name.startswith("__"):
             raise AttributeError(name)
-        value = getattr(importlib.import_module(new), name)
-        warnings.warn(f"{old}.{name} moved to {new}.{name}; the old path goes in the next release",
+        target = (elsewhere or {}).get(name, new)
+        value = getattr(importlib.import_module(target), name)
+        warnings.warn(f"{old}.{name} moved to {target}.{name}; the old path goes in the next release",
                       DeprecationWarning, stacklevel=2)
         return value
 

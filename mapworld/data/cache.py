@@ -35,10 +35,11 @@ import numpy as np
 from torch.utils.data import Dataset
 
 from ..atomic import write_json
+from ..core.targets import HIST_MAX_PER_PIXEL
 from .contract import ContractError, Dims, to_torch, validate
 
 FORMAT = "mapworld-cache-1"
-_SCALED = {"camera": 255.0, "lidar": 5.0}  # float feature = uint8 / scale
+_SCALED = {"camera": 255.0, "lidar": float(HIST_MAX_PER_PIXEL)}  # float feature = uint8 / scale
 
 
 class CacheError(RuntimeError):

@@ -3,9 +3,4 @@
 
 from mapworld.core.deprecation import moved_module
 
-_reference = moved_module("mapworld.metrics.score", "mapworld.metrics.reference")
-_scoring = moved_module("mapworld.metrics.score", "mapworld.scoring")
-
-
-def __getattr__(name: str):
-    return (_scoring if name == "score_planner" else _reference)(name)
+__getattr__ = moved_module("mapworld.metrics.score", "mapworld.metrics.reference", {"score_planner": "mapworld.scoring"})
