@@ -205,6 +205,25 @@ def identity_of_tested_split(plan: Plan, entry: Entry) -> str:
     return data.source.identity(plan.split)
 
 
+_IDENTITIES: dict[str, str] = {}  # (the layers' data sections, split) -> identity, for this process
+
+
+def identities_of_tested_split(plan: Plan) -> dict[str, str]:
+    """:func:`identity_of_tested_split` of every entry, built once per process for each distinct sequence
+    of ``data`` sections and split (a data module costs about a second to build; resuming or running a
+    piece of the plan asks again)."""
+    import yaml
+
+    identities = {}
+    for entry in plan.entries:
+        sections = [(yaml.safe_load(Path(c).read_text()) or {}).get("data") for c in plan.layers(entry)]
+        key = json.dumps([sections, plan.split], sort_keys=True, default=str)
+        if key not in _IDENTITIES:
+            _IDENTITIES[key] = identity_of_tested_split(plan, entry)
+        identities[entry.name] = _IDENTITIES[key]
+    return identities
+
+
 class RunFailed(RuntimeError):
     def __init__(self, step: str, log: Path):
         super().__init__(f"{step} failed; see {log}")
@@ -337,7 +356,7 @@ def run(plan: Plan, echo=print, only: list[str] | None = None) -> list[dict]:
     unknown = sorted(set(only or ()) - {e.name for e in plan.entries})
     if unknown:
         raise LeaderboardError(f"--only: {unknown[0]!r} is not an entry of {plan.source}")
-    identities = {e.name: identity_of_tested_split(plan, e) for e in plan.entries}
+    identities = identities_of_tested_split(plan)
     if len(set(identities.values())) != 1:
         raise LeaderboardError(f"entries are tested on different scenes (split identities {identities}); "
                                "give them the same data for the test split")

@@ -1,6 +1,9 @@
-"""Independent checks computed from sample arrays alone (not from the world's internals)."""
+"""Independent checks computed from sample arrays alone (not from the world's internals), and the
+`mapworld` command run in the test's own process."""
 
 from __future__ import annotations
+
+import subprocess
 
 import numpy as np
 import shapely
@@ -134,7 +137,7 @@ def drive(speed, y=-1.75):
 
 def overfit(model: torch.nn.Module, batch: dict, steps: int, lr: float = 3e-4) -> tuple[dict, dict]:
     """Adam on one batch for ``steps`` steps: the loss terms (floats) at the first step and after the last."""
-    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    opt = torch.optim.Adam(model.parameters(), lr=lr, fused=True)  # as PlannerModule.configure_optimizers on the CPU
     first = None
     for _ in range(steps):
         terms = model.loss(model.plan(batch), batch)
@@ -145,3 +148,23 @@ def overfit(model: torch.nn.Module, batch: dict, steps: int, lr: float = 3e-4) -
     with torch.no_grad():
         last = {k: float(v) for k, v in model.loss(model.plan(batch), batch).items()}
     return first, last
+
+
+def run_cli(capsys, *args: str) -> subprocess.CompletedProcess:
+    """``mapworld ARGS`` run by :func:`mapworld.cli.main` in this process, as ``python -m mapworld`` runs it: the
+    exit code and what it printed (stdout and stderr captured apart, neither a terminal). In process, the
+    test pays no interpreter start (about 10 s of imports on 2 cores); tests/test_cli_errors.py runs the
+    command as a process. A command that sets torch's thread count gets the test's back afterwards."""
+    from mapworld.cli import main
+
+    threads = torch.get_num_threads()
+    capsys.readouterr()
+    code = 0
+    try:
+        main(list(args))
+    except SystemExit as stop:
+        code = stop.code if isinstance(stop.code, int) else int(stop.code is not None)
+    finally:
+        torch.set_num_threads(threads)
+    out = capsys.readouterr()
+    return subprocess.CompletedProcess(["mapworld", *args], code, out.out, out.err)

@@ -2,12 +2,10 @@
 
 import json
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
-from helpers import digest
+from helpers import digest, run_cli
 
 from mapworld.data.cache import CacheError, verify_cache, write_cache
 from mapworld.data.datamodule import DrivingDataModule, WorldSource
@@ -55,7 +53,7 @@ def test_resume_rebuilds_only_missing_shards(built, tmp_path):
     assert verify_cache(copy)["samples"] == 6
 
 
-def test_corrupted_or_truncated_shard_is_named(built, tmp_path):
+def test_corrupted_or_truncated_shard_is_named(built, tmp_path, capsys):
     source, directory = built
     copy = tmp_path / "val"
     shutil.copytree(directory, copy)
@@ -70,8 +68,7 @@ def test_corrupted_or_truncated_shard_is_named(built, tmp_path):
     with pytest.raises(CacheError, match="shard-00001"):
         dataset[5]
     victim.write_bytes(bytes(data[:100]))  # truncated
-    res = subprocess.run([sys.executable, "-m", "mapworld", "data", "verify", str(copy)], capture_output=True,
-                         text=True)
+    res = run_cli(capsys, "data", "verify", str(copy))
     assert res.returncode == 2 and "shard-00001" in res.stderr
 
 
@@ -90,17 +87,15 @@ def test_cache_for_another_config_is_refused(built, tmp_path):
         verify_cache(tmp_path / "junk")
 
 
-def test_cli_builds_a_cache(tmp_path):
+def test_cli_builds_a_cache(tmp_path, capsys):
     out = tmp_path / "train"
-    res = subprocess.run([sys.executable, "-m", "mapworld", "data", "cache", "--split", "train", "--size", "5",
-                          "--profile", "tiny", "--to", str(out), "--workers", "1"],
-                         capture_output=True, text=True)
+    res = run_cli(capsys, "data", "cache", "--split", "train", "--size", "5", "--profile", "tiny", "--to", str(out),
+                  "--workers", "1")
     assert res.returncode == 0, res.stderr
     assert "data cache train (shards): 1/1 (100 %), " in res.stderr, "a progress line off a terminal"
     summary = json.loads(res.stdout.strip().splitlines()[-1])
     assert summary["samples"] == 5 and (out / "index.json").exists()
-    res = subprocess.run([sys.executable, "-m", "mapworld", "data", "cache", "--split", "train", "--to",
-                          str(tmp_path / "x"), "--groups", "features,pixels"], capture_output=True, text=True)
+    res = run_cli(capsys, "data", "cache", "--split", "train", "--to", str(tmp_path / "x"), "--groups", "features,pixels")
     assert res.returncode == 2 and "unknown group 'pixels'" in res.stderr
     assert np.isfinite(summary["bytes_per_sample"])
 

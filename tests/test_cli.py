@@ -6,35 +6,41 @@ import subprocess
 import sys
 
 import cv2
+import pytest
+from helpers import run_cli
 
 
-def _run(*args):
-    return subprocess.run([sys.executable, "-m", "mapworld", *args], capture_output=True, text=True)
+@pytest.fixture()
+def command(capsys):
+    """``command(*args)``: ``mapworld ARGS`` in this process (helpers.run_cli)."""
+    return lambda *args: run_cli(capsys, *args)
 
 
-def test_preview_writes_a_png(tmp_path):
+def test_preview_writes_a_png(tmp_path, command):
     out = tmp_path / "preview.png"
-    res = _run("preview", "--split", "val", "--index", "4", "--out", str(out), "--profile", "tiny")
+    res = command("preview", "--split", "val", "--index", "4", "--out", str(out), "--profile", "tiny")
     assert res.returncode == 0, res.stderr
     img = cv2.imread(str(out))
     assert img is not None and img.shape[0] >= 512 and img.std() > 10
 
 
 def test_preview_bad_index_is_a_clear_error(tmp_path):
-    res = _run("preview", "--index", "5000", "--out", str(tmp_path / "x.png"))
+    # as a process (python -m mapworld), like tests/test_cli_errors.py: the exit code and stderr a shell sees
+    res = subprocess.run([sys.executable, "-m", "mapworld", "preview", "--index", "5000", "--out",
+                          str(tmp_path / "x.png")], capture_output=True, text=True)
     assert res.returncode == 2 and "out of range for split 'val'" in res.stderr
     assert not (tmp_path / "x.png").exists()
 
 
-def test_bench_data_prints_json_last():
-    res = _run("bench", "data", "--profile", "tiny", "--n", "4", "--runs", "1")
+def test_bench_data_prints_json_last(command):
+    res = command("bench", "data", "--profile", "tiny", "--n", "4", "--runs", "1")
     assert res.returncode == 0, res.stderr
     result = json.loads(res.stdout.strip().splitlines()[-1])
     assert result["samples_per_s"] > 0 and result["eval_samples_per_s"] > 0
 
 
-def test_report_world_prints_json_last():
-    res = _run("report", "world", "--split", "val", "--n", "6", "--workers", "1")
+def test_report_world_prints_json_last(command):
+    res = command("report", "world", "--split", "val", "--n", "6", "--workers", "1")
     assert res.returncode == 0, res.stderr
     result = json.loads(res.stdout.strip().splitlines()[-1])
     assert result["samples"] == 6 and abs(sum(result["scenario_mix"].values()) - 1.0) < 0.01
@@ -60,17 +66,17 @@ def test_progress_off_a_terminal_prints_lines_at_its_interval():
     assert only.startswith("y: 3, ") and "ETA" not in only
 
 
-def test_score_reference_planner_prints_json_last():
-    res = _run("score", "--planner", "constant_velocity", "--n", "4")
+def test_score_reference_planner_prints_json_last(command):
+    res = command("score", "--planner", "constant_velocity", "--n", "4")
     assert res.returncode == 0, res.stderr
     result = json.loads(res.stdout.strip().splitlines()[-1])
     assert result["samples"] == 4 and 0.0 <= result["pdms"] <= 1.0 and "ol_l2_at_3s" in result
-    res = _run("score", "--planner", "oracle", "--n", "4")
+    res = command("score", "--planner", "oracle", "--n", "4")
     assert res.returncode == 2 and "--planner 'oracle'" in res.stderr
 
 
-def test_bench_breakdown_names_every_stage():
-    res = _run("bench", "data", "--breakdown", "--profile", "tiny", "--n", "3")
+def test_bench_breakdown_names_every_stage(command):
+    res = command("bench", "data", "--breakdown", "--profile", "tiny", "--n", "3")
     assert res.returncode == 0, res.stderr
     result = json.loads(res.stdout.strip().splitlines()[-1])
     stages = result["ms_per_sample"]
@@ -78,9 +84,9 @@ def test_bench_breakdown_names_every_stage():
     assert all(v > 0 for v in stages.values()) and abs(result["total_ms"] - sum(stages.values())) < 0.05
 
 
-def test_bench_train_prints_json_last(tmp_path):
+def test_bench_train_prints_json_last(tmp_path, command):
     root = pathlib.Path(__file__).parents[1]
-    res = _run("bench", "train", "--config", str(root / "zoo" / "ego_mlp.yaml"), "--config",
+    res = command("bench", "train", "--config", str(root / "zoo" / "ego_mlp.yaml"), "--config",
                str(root / "configs" / "data" / "world_tiny.yaml"), "--steps", "2")
     assert res.returncode == 0, res.stderr[-2000:]
     result = json.loads(res.stdout.strip().splitlines()[-1])

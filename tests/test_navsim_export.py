@@ -4,13 +4,12 @@ stored and once reprojected, a real navsim scene filter with the frames v2's EC 
 
 import pickle
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import shapely
 import yaml
+from helpers import run_cli
 from pyproj import Transformer
 
 from mapworld.data.navsim import maps
@@ -95,7 +94,7 @@ def test_the_scene_filter_is_navsims_and_holds_the_frames_v2s_ec_pairs(world, ex
     assert verify_root(exported)["ec_nan_tokens"] == N  # the earlier frames' own predecessors are not scored
 
 
-def test_verify_navsim_names_the_file_and_object_the_devkit_would_reject(exported, tmp_path):
+def test_verify_navsim_names_the_file_and_object_the_devkit_would_reject(exported, tmp_path, capsys):
     bad = tmp_path / "bad"
     shutil.copytree(exported, bad)
     log = bad / "navsim_logs" / "val" / "mapworld-val-000003.pkl"
@@ -113,8 +112,7 @@ def test_verify_navsim_names_the_file_and_object_the_devkit_would_reject(exporte
     f = yaml.safe_load((bad / "tokens.yaml").read_text())
     f["tokens"] = f["tokens"][:N]  # the frames 0.5 s earlier left out
     (bad / "tokens.yaml").write_text(yaml.safe_dump(f))
-    run = subprocess.run([sys.executable, "-m", "mapworld", "data", "verify-navsim", str(bad)],
-                         capture_output=True, text=True)
+    run = run_cli(capsys, "data", "verify-navsim", str(bad))
     assert run.returncode == 1, run.stderr[-2000:]
     problems = "\n".join(yaml.safe_load(run.stdout)["problems"])
     assert f"{log}: references 'numpy._core.multiarray'" in problems

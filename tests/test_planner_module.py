@@ -172,3 +172,26 @@ def test_a_run_without_an_end_warms_up_by_steps_and_refuses_a_cosine_schedule():
     assert warm.get_last_lr()[0] == pytest.approx(1e-4 / 4)
     with pytest.raises(ValueError, match="need a run of known length: set trainer.max_steps"):
         optimiser_of(lr_schedule="cosine")
+
+
+def test_adam_runs_fused_unless_lightning_clips_its_mixed_precision_gradients():
+    import lightning as L
+
+    def optimiser_of(**trainer_options):
+        model = mapworld.create_model("ego_mlp")  # constant lr, no warm-up: the bare optimiser
+        model.trainer = L.Trainer(accelerator="cpu", logger=False, enable_checkpointing=False, **trainer_options)
+        return model.configure_optimizers()
+
+    assert optimiser_of().defaults["fused"] is True
+    assert optimiser_of(gradient_clip_val=1.0).defaults["fused"] is True  # full precision: Lightning clips it
+    assert optimiser_of(precision="bf16-mixed").defaults["fused"] is True
+    assert optimiser_of(precision="bf16-mixed", gradient_clip_val=1.0).defaults["fused"] is False
+    # the fused update is Adam's: one step from the same state moves the weights as the per-tensor loop does
+    model, copy = mapworld.create_model("ego_mlp"), mapworld.create_model("ego_mlp")
+    copy.load_state_dict(model.state_dict())
+    for m in (model, copy):
+        for p in m.parameters():
+            p.grad = torch.linspace(-1, 1, p.numel()).reshape(p.shape)
+    torch.optim.Adam(model.parameters(), lr=1e-3, fused=True).step()
+    torch.optim.Adam(copy.parameters(), lr=1e-3, fused=False).step()
+    assert max((p - q).abs().max().item() for p, q in zip(model.parameters(), copy.parameters(), strict=True)) < 1e-6

@@ -20,7 +20,10 @@ Optimiser recipe (shared, so every planner's YAML sets it the same way): Adam (A
 ``warmup_steps`` (plus ``warmup_epochs`` epochs) of linear warm-up, stepped every batch;
 ``schedule_epochs`` sets the cosine's horizon in epochs when it differs from the run's length
 (WoTE's schedule spans 100 epochs of a 30-epoch run). LightningCLI's own ``optimizer:`` /
-``lr_scheduler:`` config keys replace this recipe entirely when given.
+``lr_scheduler:`` config keys replace this recipe entirely when given. The optimiser runs PyTorch's
+fused kernel where it can (the same update in one pass over the parameters: on 2 CPU cores the
+per-tensor loop was 44 % of a MAP-World training step at the tiny profile), and the per-tensor loop
+where Lightning forbids the fused one (gradient clipping under mixed precision) or the device has none.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from ..metrics.suite import MetricSuite
 
 PlannerOutput = dict[str, torch.Tensor]
 LR_SCHEDULES = ("constant", "cosine")
+FUSED_DEVICES = ("cpu", "cuda")  # devices whose fused Adam kernels PyTorch ships on every platform
 
 
 def lr_factor(step: int, total_steps: int, warmup_steps: int, schedule: str) -> float:
@@ -122,7 +126,7 @@ class PlannerModule(L.LightningModule):
     def configure_optimizers(self):
         """The shared recipe (see the module docstring)."""
         cls = torch.optim.AdamW if self.weight_decay > 0 else torch.optim.Adam
-        optimizer = cls(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
+        optimizer = cls(self.parameters(), lr=self.lr, weight_decay=self.weight_decay, fused=self._fused_optimizer())
         if self.lr_schedule == "constant" and self.warmup_steps == 0 and self.warmup_epochs == 0:
             return optimizer
         estimate = self.trainer.estimated_stepping_batches
@@ -139,6 +143,17 @@ class PlannerModule(L.LightningModule):
         factor = functools.partial(lr_factor, total_steps=horizon, warmup_steps=warmup, schedule=self.lr_schedule)
         scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+
+    def _fused_optimizer(self) -> bool:
+        """Whether Adam may run fused: every parameter on a device with the fused kernel, and no gradient
+        clipping under mixed precision (Lightning refuses to clip gradients that a fused optimiser unscales)."""
+        from lightning.pytorch.plugins.precision import MixedPrecision
+
+        if any(p.device.type not in FUSED_DEVICES for p in self.parameters()):
+            return False
+        trainer = self._trainer
+        return not (trainer is not None and isinstance(trainer.precision_plugin, MixedPrecision)
+                    and (trainer.gradient_clip_val or 0) > 0)
 
     # -- Lightning steps --------------------------------------------------------------------------
     def forward(self, batch: dict) -> PlannerOutput:

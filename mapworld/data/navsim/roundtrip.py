@@ -14,9 +14,13 @@ import numpy as np
 
 def _partition_mismatch(a: np.ndarray, b: np.ndarray) -> float:
     """Fraction of cells whose id pair is not the one-to-one majority mapping between a and b's ids."""
-    pairs, counts = np.unique(np.stack([a.ravel(), b.ravel()]), axis=1, return_counts=True)
+    x_ids, y_ids = a.ravel().astype(np.int64), b.ravel().astype(np.int64)
+    low, span = int(y_ids.min()), int(y_ids.max() - y_ids.min()) + 1
+    # one int64 key per cell, ordered as the (x, y) pairs: np.unique over it is a 1-D sort
+    keys, counts = np.unique(x_ids * span + (y_ids - low), return_counts=True)
+    xs, ys = np.divmod(keys, span)
     best: dict[int, tuple[int, int]] = {}
-    for (x, y), c in zip(pairs.T, counts, strict=True):
+    for x, y, c in zip(xs.tolist(), (ys + low).tolist(), counts.tolist(), strict=True):
         if x not in best or c > best[x][1]:
             best[int(x)] = (int(y), int(c))
     used = {}
