@@ -22,7 +22,9 @@ def plan_file(tmp_path, monkeypatch):
     short.write_text(yaml.safe_dump({"trainer": {"limit_train_batches": 2, "limit_val_batches": 1, "max_epochs": 1},
                                      "data": {"init_args": {"batch_size": 4}}}))
     broken = yaml.safe_load((ROOT / "zoo" / "ego_mlp.yaml").read_text())
-    broken["model"]["init_args"]["lr"] = -1.0  # the optimiser refuses it: fit fails
+    # fit refuses to resume from a file that is no checkpoint (before torch loads: the failing run costs 1 s)
+    broken["ckpt_path"] = str(tmp_path / "broken.ckpt")
+    (tmp_path / "broken.ckpt").write_bytes(b"not a checkpoint")
     (tmp_path / "broken.yaml").write_text(yaml.safe_dump(broken))
     config = {"results": str(tmp_path / "results"), "split": "test", "seeds": [0, 1], "reference": "ego_mlp",
               "overlays": ["configs/data/world_tiny.yaml", str(short)],
@@ -45,7 +47,7 @@ def test_leaderboard_writes_every_table_resumes_and_reports_failures(plan_file, 
                       ("broken", 1): "failed"}
     failed = next(r for r in records if r["entry"] == "broken")
     assert failed["reason"].startswith("fit failed") and pathlib.Path(failed["log"]).is_file()
-    assert "invalid learning rate: -1.0" in pathlib.Path(failed["log"]).read_text().lower()
+    assert "broken.ckpt: not a readable checkpoint" in pathlib.Path(failed["log"]).read_text()
     out = plan.results
     for name in ("leaderboard.md", "leaderboard.csv", "leaderboard.json", "pdms_vs_latency.png", "per_scenario.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name

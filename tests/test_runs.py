@@ -13,14 +13,15 @@ import torch
 
 ROOT = pathlib.Path(__file__).parents[1]
 TINY = str(ROOT / "configs" / "data" / "world_tiny.yaml")
-STEPS = 24  # 16 batches an epoch: the run crosses an epoch end (and its validation)
+STEPS = 12  # 32 train scenes, 8 batches an epoch: the run crosses an epoch end (and its validation)
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("runs")]  # five real runs, one worker: start them first
 
 
 def _command(save_dir, *extra):
     return [sys.executable, "-m", "mapworld", "fit", "--config", str(ROOT / "zoo" / "ego_mlp.yaml"), "--config", TINY,
-            "--trainer.max_epochs=-1", f"--trainer.max_steps={STEPS}", f"--trainer.logger.init_args.save_dir={save_dir}",
-            "--save_every_n_steps=10", "--progress_every_n_steps=2", *extra]
+            "--data.init_args.source.init_args.world.train_size=32", "--trainer.max_epochs=-1", f"--trainer.max_steps={STEPS}",
+            f"--trainer.logger.init_args.save_dir={save_dir}", "--save_every_n_steps=5", "--progress_every_n_steps=2",
+            *extra]
 
 
 def _weights(path):
@@ -51,9 +52,9 @@ def test_a_logged_fit_prints_progress_lines_and_ends_with_its_summary(straight):
     assert summary[2] == f"  run folder: {run}"
     assert summary[3].startswith(f"  checkpoints: {run / 'checkpoints'} (") and "last.ckpt" in summary[3]
     assert summary[4] == f"  val_scores: {run / 'val_scores'}"
-    # the validation scores are the validation's (after step 16), never the sanity check's
+    # the validation scores are the validation's (after step 8), never the sanity check's
     assert (run / "val_scores" / "summary.json").is_file()
-    assert [ln for ln in lines if ln.startswith("val: step")] == [ln for ln in lines if ln.startswith("val: step 16,")]
+    assert [ln for ln in lines if ln.startswith("val: step")] == [ln for ln in lines if ln.startswith("val: step 8,")]
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
@@ -63,14 +64,14 @@ def test_an_interrupted_fit_saves_and_resumes_to_the_uninterrupted_weights(strai
     seen = []
     for line in proc.stdout:
         seen.append(line)
-        if line.startswith("fit: step 12/"):  # between the interval checkpoints at 10 and 20
+        if line.startswith("fit: step 6/"):  # between the interval checkpoints at 5 and 10
             proc.send_signal(signum)
     assert proc.wait(timeout=600) == {signal.SIGINT: 130, signal.SIGTERM: 143}[signum], "".join(seen)[-3000:]
     out = "".join(seen)
     run = tmp_path / "ego_mlp" / "version_0"
     stopped = next(ln for ln in seen if ln.startswith(f"fit: stopped by {signum.name} at step "))
     step = int(stopped.rsplit(" ", 1)[1])
-    assert 12 < step < 20, out[-3000:]
+    assert 6 < step < 10, out[-3000:]
     assert "resume: " in out and "--ckpt_path last" in out
     assert torch.load(run / "checkpoints" / "resume.ckpt", map_location="cpu", weights_only=False)["global_step"] == step
     resumed = subprocess.run(_command(tmp_path, "--ckpt_path", "last"), capture_output=True, text=True, cwd=tmp_path,

@@ -16,7 +16,8 @@ ZOO = sorted((ROOT / "zoo").glob("*.yaml"))
 TINY = str(ROOT / "configs" / "data" / "world_tiny.yaml")
 OVERLAYS = sorted(p for p in (ROOT / "configs").rglob("*.yaml")
                   if "entries:" not in p.read_text()  # leaderboard configs list runs, they are not Lightning configs
-                  and "NavsimSource" not in p.read_text())  # NAVSIM data: tests/test_navsim.py runs it on its fixture
+                  and "NavsimSource" not in p.read_text()  # NAVSIM data: tests/test_navsim.py runs it on its fixture
+                  and str(p) != TINY)  # every run below layers it: its own run is the ego_mlp zoo entry's test
 # a CPU test machine runs GPU recipes on the CPU in full precision
 ON_THIS_MACHINE = ("--trainer.accelerator=cpu", "--trainer.devices=1", "--trainer.strategy=auto",
                    "--trainer.precision=32-true")
