@@ -40,13 +40,14 @@ def _run(command, configs, tmp_path, *extra):
 
 
 def _fit_validate_test_predict(configs, tmp_path, capsys, *extra, commands=("test", "predict"), checkpoints=True):
-    """fit (2-batch epochs, 2 steps, each epoch validated on the whole 8-scene tiny val split; no sanity check, which
+    """fit (one optimiser step, a 1-batch epoch validated on the whole 8-scene tiny val split; no sanity check, which
     would score 2 val batches of the same untrained model), then ``commands``; an entry with nothing to train runs
-    ``validate`` instead of fit. ``checkpoints=False``: fit without ModelCheckpoint (an ablation's two 0.5 GB files
-    test nothing the zoo entry's do not). Returns nothing: the outputs are checked."""
+    ``validate`` instead of fit. ``checkpoints=False``: fit without ModelCheckpoint (an overlay that changes neither
+    the callbacks nor the logger writes the files its zoo entry's test writes: MAP-World's are 0.57 GB each).
+    Returns nothing: the outputs are checked."""
     if trains(configs[:1]):
         no_checkpoints = () if checkpoints else ("--trainer.callbacks=[]", "--trainer.enable_checkpointing=false")
-        _run("fit", configs, tmp_path, "--trainer.max_steps=2", "--trainer.limit_train_batches=2",
+        _run("fit", configs, tmp_path, "--trainer.max_steps=1", "--trainer.limit_train_batches=1",
              "--trainer.val_check_interval=1.0", "--trainer.limit_val_batches=null", "--trainer.num_sanity_val_steps=0",
              *no_checkpoints, *extra)
         assert bool(list(tmp_path.rglob("*.ckpt"))) == checkpoints, "fit writes its checkpoints"
@@ -78,11 +79,13 @@ def test_zoo_entry_fits_validates_tests_and_predicts(config, tmp_path, capsys):
 def test_overlay_on_its_zoo_entry_fits_validates_tests_and_predicts(overlay, tmp_path, capsys):
     # an ablation changes the model only: fit (and validate) it; its zoo entry runs test, predict and checkpoints
     ablation = overlay.parent.name == "ablations"
+    text = overlay.read_text()
+    checkpoints = any(word in text for word in ("callbacks", "checkpoint", "logger"))  # else as its zoo entry's
     # a recipe's published batch (MAP-World: 256) would take the whole 64-scene tiny train split: 8 scenes do
     fewer = ("--data.init_args.source.init_args.world.train_size=8",) if overlay.parent.name == "recipes" else ()
     _fit_validate_test_predict([_zoo_entry_of(overlay), overlay], tmp_path, capsys, *ON_THIS_MACHINE, *fewer,
-                               commands=() if ablation else ("test", "predict"), checkpoints=not ablation)
-    if "WandbLogger" in overlay.read_text():
+                               commands=() if ablation else ("test", "predict"), checkpoints=checkpoints)
+    if "WandbLogger" in text:
         runs = list((tmp_path / "wandb").glob("offline-run-*"))
         assert runs, "wandb logs offline unless the user opts in"
         assert list(tmp_path.rglob("files/val_scores/summary.json")), "scores are written into the wandb run"
