@@ -202,6 +202,48 @@ def bench_train(configs: list[str], steps: int = 30, warmup: int = 5) -> dict:
             "train_samples_per_s": round(rate, 2), "peak_mem_mb": round(peak, 1)}
 
 
+def bench_backbone(options: list[str], profile: str = "default", batch_size: int = 8, runs: int = 5,
+                   threads: int = 2, backbone: str = "resnet18") -> dict:
+    """Training cost of TransFuser's backbone (``TransfuserBackbone``: both encoders, the four GPT fusions,
+    the top-down path) for LiDAR grid / output stride pairs ``"PIXELS/STRIDE"``, on ``profile``'s camera:
+    the BEV token grid, the top-down (planning) BEV and the median seconds of one forward + backward + fused
+    Adam step on random inputs over ``runs`` steps after one warm-up. The issue's options for spatial BEV
+    at the default profile are compared in one run, so their ratios are on the same machine state."""
+    from .core.profiles import get_profile
+    from .models.perception import TransfuserBackbone
+
+    torch.set_num_threads(threads)
+    camera = get_profile(profile)
+    rows = []
+    for option in options:
+        try:
+            pixels, stride = (int(v) for v in option.split("/"))
+        except ValueError:
+            raise ValueError(f"--options {option!r}: expected PIXELS/STRIDE, e.g. 128/16") from None
+        torch.manual_seed(0)
+        net = TransfuserBackbone((camera.camera_height, camera.camera_width), (pixels, pixels), backbone, backbone,
+                                 lidar_output_stride=stride)
+        image = torch.rand(batch_size, 3, camera.camera_height, camera.camera_width)
+        lidar = torch.rand(batch_size, 1, pixels, pixels)
+        optimiser = torch.optim.Adam(net.parameters(), fused=True)
+        times = []
+        for i in range(runs + 1):
+            t0 = time.perf_counter()
+            top_down, fused = net(image, lidar)
+            (top_down.mean() + fused.mean()).backward()
+            optimiser.step()
+            optimiser.zero_grad()
+            if i:
+                times.append(time.perf_counter() - t0)
+        rows.append({"lidar_pixels": pixels, "output_stride": stride, "bev_tokens": list(net.lidar_anchors),
+                     "planning_bev": list(top_down.shape[2:]), "step_s": round(statistics.median(times), 3)})
+    base = rows[0]["step_s"]
+    for row in rows:
+        row["vs_first"] = round(row["step_s"] / base, 2)
+    return {"benchmark": "backbone", "profile": profile, "backbone": backbone, "batch_size": batch_size,
+            "threads": threads, "runs": runs, "options": rows}
+
+
 def time_plans(models: dict[str, torch.nn.Module], batch: dict, runs: int = 30, warmup: int = 5) -> dict[str, float]:
     """Median milliseconds per sample of each model's eval-mode ``plan`` on ``batch``: ``warmup`` calls
     each, then ``runs`` rounds timing the models in turn (interleaved, so drift hits all alike)."""

@@ -148,3 +148,13 @@ def test_bench_latency_times_an_anchor_planner_without_its_anchor_file(capsys, t
           "--batch-sizes", "1", "--threads", "1"])
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["latency_ms"]["wote"] > 0 and result["ratios"]["wote/diffusiondrive"] > 0
+
+
+def test_bench_backbone_compares_lidar_grids_and_output_strides(command):
+    res = command("bench", "backbone", "--profile", "tiny", "--options", "32/32", "32/8", "--runs", "1", "--threads", "1")
+    assert res.returncode == 0, res.stderr
+    rows = json.loads(res.stdout.strip().splitlines()[-1])["options"]
+    assert [(r["bev_tokens"], r["planning_bev"]) for r in rows] == [([1, 1], [8, 8]), ([4, 4], [8, 8])]
+    assert rows[0]["vs_first"] == 1.0 and all(r["step_s"] > 0 for r in rows)
+    bad = command("bench", "backbone", "--options", "128x16")
+    assert bad.returncode == 2 and "--options '128x16': expected PIXELS/STRIDE" in bad.stderr

@@ -191,3 +191,20 @@ def test_bench_sensors_scores_the_split_once_per_blanked_sensor(tmp_path):
         groups = result[variant]
         assert groups["all"]["scenes"] == 8 == groups["with_agents"]["scenes"] + groups["without_agents"]["scenes"]
         assert 0.0 <= groups["all"]["pdms"] <= 1.0 and groups["all"]["epdms"] is not None
+
+
+def test_a_smaller_lidar_output_stride_gives_a_finer_bev_token_grid(tiny_batch):
+    """timm's dilated stages (``lidar_output_stride``): the tiny profile's 32 px LiDAR grid gives 1 x 1 BEV
+    tokens at NAVSIM's stride 32, 2 x 2 at 16 and 4 x 4 at 8; TransFuser and MAP-World train on each."""
+    batch = {g: {k: v[:2] for k, v in tiny_batch[g].items()} for g in ("features", "targets")}
+    for stride, grid in ((32, (1, 1)), (16, (2, 2)), (8, (4, 4))):
+        for name in ("transfuser", "map_world"):
+            torch.manual_seed(0)
+            model = create_model(name, profile="tiny", image_backbone="resnet18", lidar_backbone="resnet18",
+                                 lidar_output_stride=stride, **({"num_modes": 2} if name == "map_world" else {}))
+            assert model.backbone.lidar_anchors == grid and model.hparams.lidar_output_stride == stride
+            terms = model.loss(model.plan(batch), batch)
+            terms["loss"].backward()
+            assert torch.isfinite(terms["loss"]) and model.backbone.lidar_encoder.conv1.weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="lidar_output_stride: 12 is not one of 8, 16, 32"):
+        create_model("transfuser", profile="tiny", lidar_output_stride=12)

@@ -8,6 +8,7 @@ import os
 
 def _bench(args: argparse.Namespace) -> None:
     from ..bench import (
+        bench_backbone,
         bench_breakdown,
         bench_cache,
         bench_data,
@@ -23,9 +24,12 @@ def _bench(args: argparse.Namespace) -> None:
 
     if args.what not in ("sensors", "diffusion-noise", "confidence", "world-model-target", "fingerprint") and args.n is None:
         args.n = 200
-    if args.what != "latency" and args.runs is None:
+    if args.what not in ("latency", "backbone") and args.runs is None:
         args.runs = 3
-    if args.what == "latency":
+    if args.what == "backbone":
+        print_result(bench_backbone(args.options, profile=args.profile, runs=args.runs or 5, threads=args.threads,
+                                    backbone=args.backbone or "resnet18"))
+    elif args.what == "latency":
         if not args.models:
             raise ValueError("bench latency: --models <name> [<name> ...] is required (mapworld.list_models())")
         print_result(bench_latency(args.models, profile=args.profile, batch_sizes=tuple(args.batch_sizes),
@@ -93,10 +97,11 @@ def _bench(args: argparse.Namespace) -> None:
 
 def add_commands(sub) -> None:
     b = sub.add_parser("bench", help="benchmarks; the last line printed is JSON")
-    b.add_argument("what", choices=["data", "score", "train", "schedule", "sensors", "latency", "diffusion-noise",
+    b.add_argument("what", choices=["data", "score", "train", "backbone", "schedule", "sensors", "latency", "diffusion-noise",
                                     "navsim-roundtrip", "navsim-official", "confidence", "world-model-target",
                                     "fingerprint"],
                    help="schedule: fit a zoo config on its default schedule (timed), then test its best checkpoint; "
+                        "backbone: TransFuser's backbone step for LiDAR grid / output stride options (--options); "
                         "sensors: PDMS of a checkpoint with the camera or the LiDAR blanked; "
                         "latency: inference ms per sample of registered models, ratios to the last one; "
                         "diffusion-noise: how much start noise a trained DiffusionDrive removes; "
@@ -108,8 +113,11 @@ def add_commands(sub) -> None:
                         "changes no behaviour (--against an earlier run's output)")
     b.add_argument("--models", nargs="+", help="latency: registered model names; ratios are against the last")
     b.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 8], help="latency: batch sizes")
-    b.add_argument("--threads", type=int, default=2, help="latency: intra-op threads for every model")
-    b.add_argument("--backbone", help="latency: timm encoder for both branches (default: each model's own)")
+    b.add_argument("--threads", type=int, default=2, help="latency, backbone: intra-op threads")
+    b.add_argument("--backbone", help="latency: timm encoder for both branches (default: each model's own); "
+                   "backbone: the encoders timed (default resnet18)")
+    b.add_argument("--options", nargs="+", default=["64/32", "128/16", "256/32", "128/32", "64/8"],
+                   help="backbone: LiDAR grid pixels / output stride pairs; ratios are against the first")
     b.add_argument("--config", action="append", help="train: zoo / overlay configs, in layering order")
     b.add_argument("--steps", type=int, default=None, help="train: timed optimisation steps (default 30); "
                    "confidence, world-model-target: training steps (default 300)")

@@ -21,32 +21,39 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+OUTPUT_STRIDES = (8, 16, 32)  # timm's dilated ResNet / RegNet feature extractors
 
-def create_encoder(architecture: str, in_chans: int, weights: bool | str | None, field: str) -> nn.Module:
+
+def create_encoder(architecture: str, in_chans: int, weights: bool | str | None, field: str,
+                   output_stride: int = 32) -> nn.Module:
     """A timm feature extractor (``features_only``) with weights from nowhere, a local file or timm.
 
     ``weights``: False / None: random init; a path: a state dict (``.pth``, ``.bin`` or
     ``.safetensors``) that timm loads as its pretrained file (adapting the first conv to
     ``in_chans``); True: timm's own pretrained source (the Hugging Face hub), which fails
-    with a message naming ``field`` when it cannot be reached.
+    with a message naming ``field`` when it cannot be reached. ``output_stride`` 16 or 8 dilates
+    the last stages instead of striding them (timm's ``output_stride``: the same weights, a finer
+    last feature map); 32 is the architecture as published.
     """
     import timm
 
     if not timm.is_model(architecture):
         raise ValueError(f"{field}: {architecture!r} is not a timm model")
+    if output_stride not in OUTPUT_STRIDES:
+        raise ValueError(f"{field}: output stride {output_stride} is not one of {', '.join(map(str, OUTPUT_STRIDES))}")
+    options = {"in_chans": in_chans, "features_only": True, **({"output_stride": output_stride} if output_stride != 32 else {})}
     if weights is None or weights is False:
-        return timm.create_model(architecture, pretrained=False, in_chans=in_chans, features_only=True)
+        return timm.create_model(architecture, pretrained=False, **options)
     if isinstance(weights, str | Path):
         path = Path(weights).expanduser()
         if not path.is_file():
             raise FileNotFoundError(f"{field}: weights file {str(path)!r} does not exist")
         try:
-            return timm.create_model(architecture, pretrained=True, in_chans=in_chans, features_only=True,
-                                     pretrained_cfg_overlay={"file": str(path)})
+            return timm.create_model(architecture, pretrained=True, pretrained_cfg_overlay={"file": str(path)}, **options)
         except (RuntimeError, KeyError, ValueError) as err:
             raise ValueError(f"{field}: {str(path)!r} is not a {architecture} state dict ({err})") from None
     try:
-        return timm.create_model(architecture, pretrained=True, in_chans=in_chans, features_only=True)
+        return timm.create_model(architecture, pretrained=True, **options)
     except Exception as err:  # the hub raises many types (offline, DNS, HTTP, missing cache)
         raise RuntimeError(
             f"{field}=true: the pretrained weights of timm model {architecture!r} could not be fetched "
@@ -151,7 +158,8 @@ class TransfuserBackbone(nn.Module):
 
     ``forward(image, lidar)`` returns ``(bev_feature_upscale, fused)``: the top-down BEV map
     (B, ``bev_channels``, LH / 4, LW / 4), or None with ``top_down=False``, and the last LiDAR
-    stage (B, C, LH / 32, LW / 32).
+    stage (B, C, LH / s, LW / s) for the LiDAR encoder's output stride s (``lidar_output_stride``:
+    NAVSIM's 32, or 16 / 8 for more BEV tokens from a smaller grid).
     With ``latent`` (NAVSIM's latent TransFuser) the LiDAR input is a learned tensor and the
     ``lidar`` argument is ignored.
     """
@@ -159,10 +167,15 @@ class TransfuserBackbone(nn.Module):
     def __init__(self, image_size: tuple[int, int], lidar_size: tuple[int, int],
                  image_architecture: str = "resnet34", lidar_architecture: str = "resnet34",
                  image_weights: bool | str | None = False, latent: bool = False, lidar_channels: int = 1,
-                 bev_channels: int = 64, fusion_layers: int = 2, fusion_heads: int = 4, fusion_dropout: float = 0.1):
+                 bev_channels: int = 64, fusion_layers: int = 2, fusion_heads: int = 4, fusion_dropout: float = 0.1,
+                 lidar_output_stride: int = 32):
         super().__init__()
+        if lidar_output_stride not in OUTPUT_STRIDES:
+            raise ValueError(f"lidar_output_stride: {lidar_output_stride} is not one of "
+                             f"{', '.join(map(str, OUTPUT_STRIDES))}")
         self.image_encoder = create_encoder(image_architecture, 3, image_weights, "image_weights")
-        self.lidar_encoder = create_encoder(lidar_architecture, lidar_channels, False, "lidar_backbone")
+        self.lidar_encoder = create_encoder(lidar_architecture, lidar_channels, False, "lidar_backbone",
+                                            lidar_output_stride)
         self._image_stem, self._image_stages = encoder_stages(self.image_encoder, "image_backbone")
         self._lidar_stem, self._lidar_stages = encoder_stages(self.lidar_encoder, "lidar_backbone")
         if latent:
@@ -221,7 +234,7 @@ class TransfuserBackbone(nn.Module):
         return (self.top_down(lidar) if top_down else None), lidar
 
     def top_down(self, grid: torch.Tensor) -> torch.Tensor:
-        """The top-down path: a (B, ``num_features``, LH / 32, LW / 32) grid -> (B, ``bev_channels``,
+        """The top-down path: a (B, ``num_features``, LH / s, LW / s) grid -> (B, ``bev_channels``,
         LH / 4, LW / 4) map (1x1 conv, x2 upsample + 3x3 conv, upsample to 1/4 + 3x3 conv, ReLUs)."""
         p5 = F.relu(self.c5_conv(grid))
         p4 = F.relu(self.up_conv5(self.upsample(p5)))

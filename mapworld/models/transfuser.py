@@ -65,7 +65,7 @@ class TransFuser(PlannerModule):
                  fusion_heads: int = 4, fusion_dropout: float = 0.1, trajectory_weight: float = 10.0,
                  agent_class_weight: float = 10.0, agent_box_weight: float = 1.0, bev_semantic_weight: float = 10.0,
                  latent_agent_angle: float = 4 * math.pi / 9, lr: float = 1e-4, blank_sensors: list[str] | None = None,
-                 **kwargs):
+                 lidar_output_stride: int = 32, **kwargs):
         super().__init__(lr=lr, **kwargs)
         self.profile = profile or "default"
         self.save_hyperparameters()
@@ -79,7 +79,8 @@ class TransFuser(PlannerModule):
         self.backbone = TransfuserBackbone(
             (p.camera_height, p.camera_width), (p.lidar_resolution, p.lidar_resolution), image_backbone,
             lidar_backbone, image_weights, latent=self.latent, bev_channels=bev_channels,
-            fusion_layers=fusion_layers, fusion_heads=fusion_heads, fusion_dropout=fusion_dropout)
+            fusion_layers=fusion_layers, fusion_heads=fusion_heads, fusion_dropout=fusion_dropout,
+            lidar_output_stride=lidar_output_stride)
         self.state_tokens = StateTokens(self.backbone.num_features, self.backbone.lidar_anchors, d_model)
         self.query_embedding = nn.Embedding(1 + num_agents, d_model)
         layer = nn.TransformerDecoderLayer(d_model, decoder_heads, d_ffn, dropout=0.0, batch_first=True)
