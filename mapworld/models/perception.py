@@ -39,9 +39,9 @@ def create_encoder(architecture: str, in_chans: int, weights: bool | str | None,
 
     if not timm.is_model(architecture):
         raise ValueError(f"{field}: {architecture!r} is not a timm model")
-    if output_stride not in OUTPUT_STRIDES:
-        raise ValueError(f"{field}: output stride {output_stride} is not one of {', '.join(map(str, OUTPUT_STRIDES))}")
-    options = {"in_chans": in_chans, "features_only": True, **({"output_stride": output_stride} if output_stride != 32 else {})}
+    options = {"in_chans": in_chans, "features_only": True}
+    if output_stride != 32:
+        options["output_stride"] = output_stride
     if weights is None or weights is False:
         return timm.create_model(architecture, pretrained=False, **options)
     if isinstance(weights, str | Path):
