@@ -212,12 +212,9 @@ def identities_of_tested_split(plan: Plan) -> dict[str, str]:
     """:func:`identity_of_tested_split` of every entry, built once per process for each distinct sequence
     of ``data`` sections and split (a data module costs about a second to build; resuming or running a
     piece of the plan asks again)."""
-    import yaml
-
     identities = {}
     for entry in plan.entries:
-        sections = [(yaml.safe_load(Path(c).read_text()) or {}).get("data") for c in plan.layers(entry)]
-        key = json.dumps([sections, plan.split], sort_keys=True, default=str)
+        key = json.dumps([config_sections(plan.layers(entry), "data"), plan.split], sort_keys=True, default=str)
         if key not in _IDENTITIES:
             _IDENTITIES[key] = identity_of_tested_split(plan, entry)
         identities[entry.name] = _IDENTITIES[key]
@@ -238,13 +235,18 @@ def _mapworld(args: list[str], log: Path, step: str) -> str:
     return log.read_text()
 
 
-def model_section(configs) -> tuple[str | None, dict]:
-    """The ``model.class_path`` and the merged ``model.init_args`` the layered configs resolve to (later layers win)."""
+def config_sections(configs, key: str) -> list:
+    """The ``key`` section (``model``, ``data``) of each YAML config, None where one has none."""
     import yaml
 
+    return [(yaml.safe_load(Path(config).read_text()) or {}).get(key) for config in configs]
+
+
+def model_section(configs) -> tuple[str | None, dict]:
+    """The ``model.class_path`` and the merged ``model.init_args`` the layered configs resolve to (later layers win)."""
     path, arguments = None, {}
-    for config in configs:
-        model = (yaml.safe_load(Path(config).read_text()) or {}).get("model") or {}
+    for model in config_sections(configs, "model"):
+        model = model or {}
         path = model.get("class_path", path)
         arguments.update(model.get("init_args") or {})
     return path, arguments
