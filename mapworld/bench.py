@@ -476,7 +476,7 @@ def bench_fingerprint(seed: int = 0, scenes: int = 200, against: str | None = No
     from .data.world import SCENARIO_TYPES, SPLITS
     from .data.world.config import WORLD_VERSION
     from .metrics.reference import PLANNERS
-    from .scoring import score_planner
+    from .scoring import score_planners
 
     plain = EmbeddedWorld(WorldConfig(seed=seed), "tiny")
     samples, keys = {}, {}
@@ -492,11 +492,10 @@ def bench_fingerprint(seed: int = 0, scenes: int = 200, against: str | None = No
                 sample = world.sample(split, i)
                 samples[f"{profile}/{split}/{i}/{kind}"] = _digest(sample)
                 keys.setdefault(profile, sorted(f"{g}.{k}" for g in sample for k in sample[g]))
-    scores = {}
-    for planner in PLANNERS:
-        with tempfile.TemporaryDirectory() as out:
-            score_planner(planner, n=scenes, seed=seed, out=out, workers=2)
-            scores[planner] = hashlib.sha256((Path(out) / "per_scene.csv").read_bytes()).hexdigest()
+    with tempfile.TemporaryDirectory() as out:
+        outs = {planner: Path(out) / planner for planner in PLANNERS}
+        score_planners(list(PLANNERS), n=scenes, seed=seed, outs=outs, workers=2)
+        scores = {p: hashlib.sha256((outs[p] / "per_scene.csv").read_bytes()).hexdigest() for p in PLANNERS}
     result = {"benchmark": "fingerprint", "world_version": WORLD_VERSION, "seed": seed, "samples": samples,
               "keys": keys, "scores": scores}
     if against:

@@ -2,10 +2,10 @@
 
 A leaderboard config (``configs/leaderboard.yaml``) lists entries (a zoo config, the commands that
 prepare its files, optionally a checkpoint to test instead of training), seeds, overlays layered on
-every entry and the entry the others are compared with. For every entry x seed, in its own process
-as from a shell: the prepare commands (``mapworld anchors ... --if-missing``), ``mapworld fit`` on
-the entry's own schedule, ``mapworld test`` of the best checkpoint on the split, each logged to a
-file. A run that finished has a ``record.json`` and is not redone while its configs are unchanged
+every entry and the entry the others are compared with. For every entry x seed, in a process of its
+own: the prepare commands (``mapworld anchors ... --if-missing``), ``mapworld fit`` on the entry's
+own schedule, ``mapworld test`` of the best checkpoint on the split, each logged to a file as from a
+shell. A run that finished has a ``record.json`` and is not redone while its configs are unchanged
 (an interrupted leaderboard resumes); a run that fails is recorded as failed with its log and the
 others go on.
 
@@ -227,10 +227,34 @@ class RunFailed(RuntimeError):
         self.step, self.log = step, log
 
 
-def _mapworld(args: list[str], log: Path, step: str) -> str:
+def _mapworld(main, args: list[str], log: Path, step: str) -> str:
+    """``mapworld ARGS`` (``main``: :func:`mapworld.cli.main`) in this process, the run's own, its stdout
+    and stderr (and those of any process it starts, a DDP rank) written to ``log`` as from a shell; the
+    text of the log."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    code: int | str | None = 0
     with open(log, "w") as f:
-        done = subprocess.run([sys.executable, "-m", "mapworld", *args], stdout=f, stderr=subprocess.STDOUT, text=True)
-    if done.returncode:
+        os.dup2(f.fileno(), 1)
+        os.dup2(f.fileno(), 2)
+        try:
+            main(args)
+        except SystemExit as done:
+            code = done.code
+        except Exception:  # a bug of the command: its traceback goes to the log, the run is failed
+            import traceback
+
+            traceback.print_exc()
+            code = 1
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+    if code not in (0, None):
         raise RunFailed(step, log)
     return log.read_text()
 
@@ -276,7 +300,9 @@ def check_checkpoint(entry: Entry) -> None:
 
 
 def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
-    """Prepare, fit and test one entry x seed unless a finished record with the same configs exists."""
+    """Prepare, fit and test one entry x seed unless a finished record with the same configs exists: in a
+    process of its own (one interpreter for the run's commands; a run that crashes it is recorded as
+    failed and the leaderboard goes on)."""
     directory = plan.results / "runs" / entry.name / f"seed_{seed}"
     layers = plan.layers(entry)
     digest = files_hash(layers + ([entry.ckpt] if entry.ckpt else []))
@@ -288,23 +314,55 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
     if directory.exists():
         shutil.rmtree(directory)  # a partial or stale run is redone from the start
     directory.mkdir(parents=True)
-    config_args = [a for c in layers for a in ("--config", c)]
-    common = [f"--seed_everything={seed}", f"--trainer.logger.init_args.save_dir={directory}",
-              "--trainer.logger.init_args.version=0", "--trainer.enable_progress_bar=false"]
     record = {"entry": entry.name, "seed": seed, "configs": layers, "given_ckpt": entry.ckpt, "config_hash": digest,
               "split": plan.split, "machine": machine_name(),
               "commit": _commit(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     t0 = time.perf_counter()
     try:
-        for i, command in enumerate(entry.prepare):
-            _mapworld([*command, *(a for c in layers for a in ("--data", c)), "--if-missing"],
-                      directory / f"prepare_{i}.log", f"prepare {' '.join(command)}")
-        ckpt = entry.ckpt
-        if ckpt:
+        if entry.ckpt:
             check_checkpoint(entry)
-        elif trains(layers):  # a reference planner is tested directly: no fit process that only says so
+    except LeaderboardError as err:
+        record.update(status="failed", reason=str(err), log=None, wall_s=round(time.perf_counter() - t0, 1))
+        _write_json(record_file, record)
+        return record
+    spec = directory / "run_spec.json"
+    _write_json(spec, {"record": record, "prepare": [list(c) for c in entry.prepare]})
+    log = directory / "run.log"
+    with open(log, "w") as f:
+        # the commands are the top layer: the run's process hands them to fit_and_test
+        done = subprocess.run([sys.executable, "-c", "import sys; from mapworld.cli import main; from mapworld."
+                               "leaderboard import fit_and_test; fit_and_test(sys.argv[1], main)", str(spec)],
+                              stdout=f, stderr=subprocess.STDOUT)
+    if not record_file.is_file():  # the process died before it could say how the run ended
+        record.update(status="failed", reason=f"the run's process exited with code {done.returncode}; see {log}",
+                      log=str(log), wall_s=round(time.perf_counter() - t0, 1))
+        _write_json(record_file, record)
+        return record
+    record = json.loads(record_file.read_text())
+    record["wall_s"] = round(time.perf_counter() - t0, 1)  # the process's start included
+    _write_json(record_file, record)
+    return record
+
+
+def fit_and_test(spec_file: str, main) -> None:
+    """The body of :func:`run_entry`, in the run's process: the prepare commands, ``fit`` (unless the entry
+    gives a checkpoint or trains nothing), ``test`` of the best checkpoint, each a ``mapworld`` command
+    (``main``) logged to a file; then the record."""
+    directory = Path(spec_file).parent
+    spec = json.loads(Path(spec_file).read_text())
+    record, layers = spec["record"], spec["record"]["configs"]
+    seed, ckpt = record["seed"], record["given_ckpt"]
+    config_args = [a for c in layers for a in ("--config", c)]
+    common = [f"--seed_everything={seed}", f"--trainer.logger.init_args.save_dir={directory}",
+              "--trainer.logger.init_args.version=0", "--trainer.enable_progress_bar=false"]
+    t0 = time.perf_counter()
+    try:
+        for i, command in enumerate(spec["prepare"]):
+            _mapworld(main, [*command, *(a for c in layers for a in ("--data", c)), "--if-missing"],
+                      directory / f"prepare_{i}.log", f"prepare {' '.join(command)}")
+        if not ckpt and trains(layers):  # a reference planner is tested directly: no fit that only says so
             t_fit = time.perf_counter()
-            out = _mapworld(["fit", *config_args, *common, "--trainer.logger.init_args.name=fit"],
+            out = _mapworld(main, ["fit", *config_args, *common, "--trainer.logger.init_args.name=fit"],
                             directory / "fit.log", "fit")
             record["fit_s"] = round(time.perf_counter() - t_fit, 1)
             if "nothing to train" not in out:
@@ -318,17 +376,14 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
         record["trained"] = "fit_s" in record
         args = ["test", *config_args, *common, "--trainer.logger.init_args.name=test",
                 "--trainer.limit_test_batches=null"]
-        _mapworld(args + ([f"--ckpt_path={ckpt}"] if ckpt else []), directory / "test.log", "test")
+        _mapworld(main, args + ([f"--ckpt_path={ckpt}"] if ckpt else []), directory / "test.log", "test")
         scores = directory / "test" / "version_0" / "test_scores"
         record.update(status="done", ckpt=ckpt, per_scene=str(scores / "per_scene.csv"),
                       summary=str(scores / "summary.json"))
     except RunFailed as err:
         record.update(status="failed", reason=str(err), log=str(err.log))
-    except LeaderboardError as err:
-        record.update(status="failed", reason=str(err), log=None)
-    record["wall_s"] = round(time.perf_counter() - t0, 1)
-    _write_json(record_file, record)
-    return record
+    record["wall_s"] = round(time.perf_counter() - t0, 1)  # run_entry adds the process's start
+    _write_json(directory / RECORD, record)
 
 
 def machine_name() -> str:

@@ -117,6 +117,12 @@ def _build(args: list[str], run: bool, exit_on_error: bool = True):
     class ZooCLI(LightningCLI):
         release = None  # (release, its config, its weights) of --init_from / --ckpt_path pretrained:NAME
 
+        def subcommands(self) -> dict[str, set[str]]:
+            # the parser of the one subcommand being run: jsonargparse builds each from every class
+            # signature, about 0.1 s apiece on 2 cores, paid by every command
+            every = LightningCLI.subcommands()
+            return {args[0]: every[args[0]]} if args and args[0] in every else every
+
         def add_arguments_to_parser(self, parser) -> None:
             parser.set_defaults({"data": {"class_path": "mapworld.data.datamodule.DrivingDataModule"}})
             parser.add_argument("--recipe", choices=["zoo", "published"], default="zoo",

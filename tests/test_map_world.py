@@ -154,7 +154,7 @@ def test_overfitting_one_batch_drives_the_loss_down(train_batch):
     for module in model.modules():
         if isinstance(module, torch.nn.Dropout):
             module.p = 0.0
-    first, last = overfit(model, batch, 100)
+    first, last = overfit(model, batch, 60)  # the criteria hold from step 45 on; the loss has its floor from 60
     # the softmax confidence (the default) falls slowly here: its positive, the mode nearest the expert,
     # moves as the regression moves (docs/models.md), and its weight, 12 x 10 per layer, is most of the rest
     assert last["loss"] < 0.2 * first["loss"], (first, last)

@@ -1,6 +1,7 @@
 """A fit as a user runs it (a subprocess, its output redirected to a file): progress lines, the summary
 as the last lines, no warnings; interrupted by SIGINT / SIGTERM between interval checkpoints and resumed
-with ``--ckpt_path last`` in its own folder, it ends with the uninterrupted run's weights."""
+with ``--ckpt_path last`` in its own folder (that fit in the test's process), it ends with the
+uninterrupted run's weights."""
 
 import os
 import pathlib
@@ -8,13 +9,14 @@ import signal
 import subprocess
 import sys
 
+import helpers
 import pytest
 import torch
 
 ROOT = pathlib.Path(__file__).parents[1]
 TINY = str(ROOT / "configs" / "data" / "world_tiny.yaml")
 STEPS = 12  # 32 train scenes, 8 batches an epoch: the run crosses an epoch end (and its validation)
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("runs")]  # five real runs, one worker: start them first
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("runs")]  # five fits (three processes), one worker: first
 
 
 def _command(save_dir, *extra):
@@ -58,7 +60,7 @@ def test_a_logged_fit_prints_progress_lines_and_ends_with_its_summary(straight):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_an_interrupted_fit_saves_and_resumes_to_the_uninterrupted_weights(straight, tmp_path, signum):
+def test_an_interrupted_fit_saves_and_resumes_to_the_uninterrupted_weights(straight, tmp_path, signum, capsys):
     proc = subprocess.Popen(_command(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             cwd=tmp_path, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     seen = []
@@ -74,8 +76,8 @@ def test_an_interrupted_fit_saves_and_resumes_to_the_uninterrupted_weights(strai
     assert 6 < step < 10, out[-3000:]
     assert "resume: " in out and "--ckpt_path last" in out
     assert torch.load(run / "checkpoints" / "resume.ckpt", map_location="cpu", weights_only=False)["global_step"] == step
-    resumed = subprocess.run(_command(tmp_path, "--ckpt_path", "last"), capture_output=True, text=True, cwd=tmp_path,
-                             timeout=600)
+    # the resumed fit needs no signal: run in this process (no second interpreter start), as mapworld runs it
+    resumed = helpers.run_cli(capsys, *_command(tmp_path, "--ckpt_path", "last")[3:])
     assert resumed.returncode == 0, resumed.stdout[-3000:] + resumed.stderr[-3000:]
     assert f"resuming {run / 'checkpoints' / 'resume.ckpt'} in {run}" in resumed.stdout
     assert sorted(p.name for p in (tmp_path / "ego_mlp").iterdir()) == ["version_0"], "it continues in its own folder"

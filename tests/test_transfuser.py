@@ -81,13 +81,14 @@ def tiny_batch():
 
 @pytest.mark.slow
 def test_overfitting_one_batch_drives_the_loss_near_zero(tiny_batch):
-    """Two samples (one without agents, one with 7), 120 Adam steps. The BEV term keeps a floor at
-    the tiny profile (an 8 x 8 top-down map upsampled to 32 x 64 classes)."""
+    """Two samples (one without agents, one with 7), 100 Adam steps (the criteria hold from step 85 on, the
+    loss is lowest near 100). The BEV term keeps a floor at the tiny profile (an 8 x 8 top-down map upsampled
+    to 32 x 64 classes)."""
     batch = {g: {k: v[:2] for k, v in tiny_batch[g].items()} for g in ("features", "targets")}
     torch.manual_seed(0)
     model = create_model("transfuser", profile="tiny", image_backbone="resnet18", lidar_backbone="resnet18",
                          fusion_dropout=0.0)
-    first, last = overfit(model, batch, 120)
+    first, last = overfit(model, batch, 100)
     assert last["loss"] < 0.1 * first["loss"], (first, last)
     assert last["trajectory"] < 0.05 * first["trajectory"] and last["agent_class"] < 0.05, (first, last)
 

@@ -7,7 +7,7 @@ import pytest
 
 from mapworld.data.world import SCENARIO_TYPES
 from mapworld.data.world.traffic import K_NOW
-from mapworld.scoring import score_planner
+from mapworld.scoring import score_planners
 
 pytestmark = [pytest.mark.xdist_group("val_corpus"), pytest.mark.slow]  # one worker computes the 1 000-sample corpus
 
@@ -64,7 +64,7 @@ def test_scenarios_contain_their_event(val_corpus, scenario, event):
 def test_reference_planners_separate():
     """PDMS v1 on the first 100 val samples: the logged expert high, constant velocity low (on NAVSIM's
     navtest 0.94 and 0.21; here about 0.96 and 0.51, docs/world.md)."""
-    human = score_planner("human", "val", 100, workers=2)
-    cv = score_planner("constant_velocity", "val", 100, workers=2)
+    scores = score_planners(["human", "constant_velocity"], "val", 100, workers=2)
+    human, cv = scores["human"], scores["constant_velocity"]
     assert human["pdms"] >= 0.90 and human["v1_dac"] >= 0.97 and human["v1_ttc"] >= 0.93, human
     assert cv["pdms"] <= 0.62, cv

@@ -180,7 +180,7 @@ def signed_distance(coarse: np.ndarray, grid: Grid, origin: np.ndarray, index: t
     (right farther than a cell from an edge). Interpolated bilinearly (``metrics.areas.lookup_bilinear``)
     the sign is exact on straight edges, where NAVSIM's polygon tests and a 0.25 m raster disagree."""
     segments, area = index
-    out = np.where(coarse.astype(bool), clip, -clip).astype(np.float16)
+    out = np.array([-clip, clip], np.float16)[(coarse != 0).view(np.uint8)]  # a lookup: float16 casts are slow
     if not len(segments):
         return out
     c, s = np.cos(origin[2]), np.sin(origin[2])
@@ -200,9 +200,10 @@ def signed_distance(coarse: np.ndarray, grid: Grid, origin: np.ndarray, index: t
     seg = np.repeat(np.arange(len(idx)), nr * nc)
     k = np.arange(len(seg)) - np.repeat(np.cumsum(nr * nc) - nr * nc, nr * nc)
     rows, cols = lo[seg, 0] + k // nc[seg], lo[seg, 1] + k % nc[seg]
-    a, d = idx[seg, 0], idx[seg, 1] - idx[seg, 0]
+    a, d = idx[:, 0][seg], (idx[:, 1] - idx[:, 0])[seg]
     p = np.stack([rows, cols], -1) - a
-    t = np.clip((p * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12), 0.0, 1.0)
+    t = np.clip((p[:, 0] * d[:, 0] + p[:, 1] * d[:, 1]) / np.maximum(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1], 1e-12),
+                0.0, 1.0)
     dist = np.hypot(*(p - t[:, None] * d).T) * grid.res
     near = dist < clip
     flat = rows[near] * grid.width + cols[near]
