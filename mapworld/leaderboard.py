@@ -489,6 +489,23 @@ def paired_bootstrap(a: np.ndarray, b: np.ndarray, rng: np.random.Generator, n: 
             "p_value": float(min(1.0, p)), "scenes": int(len(d))}
 
 
+DESCRIPTION = "description.json"
+
+
+def described(plan: Plan, entry: Entry, record: dict) -> dict:
+    """:func:`_describe` of a run, measured once per run and machine and kept beside its record (a run
+    that is redone loses it with its folder): tabulating again, or resuming, re-measures nothing."""
+    path = plan.results / "runs" / entry.name / f"seed_{record['seed']}" / DESCRIPTION
+    key = {"config_hash": record.get("config_hash"), "ckpt": record.get("ckpt"), "machine": machine_name()}
+    if path.is_file():
+        kept = json.loads(path.read_text())
+        if kept.get("key") == key:
+            return kept["description"]
+    description = _describe(plan, entry, record.get("ckpt"))
+    _write_json(path, {"key": key, "description": description})
+    return description
+
+
 def _describe(plan: Plan, entry: Entry, ckpt: str | None, runs: int = 10) -> dict:
     """What a method uses (``tab:sota_qualitative``), its output size, parameters and latency: eval-mode
     ``plan`` on one sample of the split, batch 1, 2 threads, median of ``runs`` calls after 3 warm-up
@@ -584,7 +601,7 @@ def collect(plan: Plan, records: list[dict], identity: str, wall_s: float) -> di
     for entry, row in zip(plan.entries, rows, strict=True):
         if row["status"] == "done":
             first = min((r for r in by_entry[entry.name] if r["status"] == "done"), key=lambda r: r["seed"])
-            row.update(_describe(plan, entry, first.get("ckpt")))
+            row.update(described(plan, entry, first))
     comparisons = {}
     ref = plan.reference
     if ref in scene_means:

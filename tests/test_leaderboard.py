@@ -94,6 +94,10 @@ def test_leaderboard_writes_every_table_resumes_and_reports_failures(plan_file, 
                                                                             ("ego_mlp", 1)}
     for path, mtime in kept.items():
         assert path.stat().st_mtime_ns == mtime
+    # ... and their inputs, size and latency, measured once per run and machine, are not measured again
+    again_rows = {r["entry"]: r for r in json.loads((out / "leaderboard.json").read_text())["rows"]}
+    assert [again_rows[n]["latency_ms"] for n in ("constant_velocity", "ego_mlp")] == [
+        rows[n]["latency_ms"] for n in ("constant_velocity", "ego_mlp")]
     # a piece of a long leaderboard: run only some entries, tabulate the others from their records
     bigger = yaml.safe_load(plan_file.read_text())
     bigger["entries"].append({"name": "transfuser", "config": "zoo/transfuser.yaml"})
