@@ -339,7 +339,7 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
         _write_json(record_file, record)
         return record
     record = json.loads(record_file.read_text())
-    record["wall_s"] = round(time.perf_counter() - t0, 1)  # the process's start included
+    record["wall_s"] = round(time.perf_counter() - t0, 1)
     _write_json(record_file, record)
     return record
 
@@ -355,7 +355,6 @@ def fit_and_test(spec_file: str, main) -> None:
     config_args = [a for c in layers for a in ("--config", c)]
     common = [f"--seed_everything={seed}", f"--trainer.logger.init_args.save_dir={directory}",
               "--trainer.logger.init_args.version=0", "--trainer.enable_progress_bar=false"]
-    t0 = time.perf_counter()
     try:
         for i, command in enumerate(spec["prepare"]):
             _mapworld(main, [*command, *(a for c in layers for a in ("--data", c)), "--if-missing"],
@@ -382,8 +381,7 @@ def fit_and_test(spec_file: str, main) -> None:
                       summary=str(scores / "summary.json"))
     except RunFailed as err:
         record.update(status="failed", reason=str(err), log=str(err.log))
-    record["wall_s"] = round(time.perf_counter() - t0, 1)  # run_entry adds the process's start
-    _write_json(directory / RECORD, record)
+    _write_json(directory / RECORD, record)  # run_entry adds wall_s, the process's start included
 
 
 def machine_name() -> str:
