@@ -1,8 +1,11 @@
 # mapworld leaderboard --config configs/leaderboard.yaml [--quick]
-# Every entry x seed is trained on its zoo config's own CPU schedule and tested on the same split with the
-# same metric suite; finished runs are kept (an interrupted leaderboard resumes). docs/leaderboard.md.
+# Every entry x seed is trained on benchmark protocol 2 (configs/protocols/curated.yaml: the same 10 000
+# training samples, warm-up + cosine, 5 validations on 512 val_curated scenes; each zoo config's own model,
+# batch and lr) and tested on test_curated with the same metric suite; finished runs are kept (an
+# interrupted leaderboard resumes). docs/leaderboard.md.
 results: results/leaderboard
-split: test
+split: test_curated
+protocol: configs/protocols/curated.yaml
 seeds: [0, 1]
 reference: map_world  # the entry every other one is compared with, scene by scene (paired bootstrap)
 overlays: []          # configs layered on every entry, after its own (e.g. a data overlay)
@@ -11,19 +14,20 @@ entries:
   - {name: constant_velocity, config: zoo/constant_velocity.yaml}
   - {name: pdm_closed, config: zoo/pdm_closed.yaml}
   - {name: ego_mlp, config: zoo/ego_mlp.yaml}
-  - {name: transfuser, config: zoo/transfuser.yaml}
+  - {name: transfuser, config: zoo/transfuser.yaml, seeds: [0, 1, 2]}
   - {name: ltf, config: zoo/ltf.yaml}
   - {name: law, config: zoo/law.yaml}
   - name: diffusiondrive
     config: zoo/diffusiondrive.yaml
     prepare: [[anchors, --k, "20", --dims, xy]]
+    seeds: [0, 1, 2]
   - {name: diffusiondrive_extra, config: zoo/diffusiondrive_extra.yaml}
   - name: wote
     config: zoo/wote.yaml
     prepare: [[anchors, --k, "64", --dims, xyh], [anchor-scores, --k, "64"]]
-  - {name: map_only, config: zoo/map_only.yaml}
-  - {name: map_world, config: zoo/map_world.yaml}
-# --quick: one seed, the overlay's short schedule, a small train subset and 200 test scenes
+  - {name: map_only, config: zoo/map_only.yaml, seeds: [0, 1, 2]}
+  - {name: map_world, config: zoo/map_world.yaml, seeds: [0, 1, 2]}
+# --quick: one seed on the quick protocol (320 training samples, 2 validations on 16 scenes, 200 test scenes)
 quick:
   seeds: [0]
-  overlays: [configs/leaderboard_quick.yaml]
+  protocol: configs/protocols/quick.yaml

@@ -2,7 +2,8 @@
 # The paper's ablation tables of MAP-World (the MAP-World paper, arXiv 2511.20156), each row an overlay of
 # configs/ablations/ on zoo/map_world.yaml, trained and tested like the main leaderboard (docs/leaderboard.md).
 results: results/ablations
-split: test
+split: test_curated
+protocol: configs/protocols/curated.yaml  # benchmark protocol 2, as the main leaderboard
 seeds: [0, 1]
 reference: map_world
 overlays: []
@@ -28,4 +29,4 @@ entries:
   - {name: noise_5, config: [zoo/map_world.yaml, configs/ablations/noise_5.yaml], table: tab:noise}
 quick:
   seeds: [0]
-  overlays: [configs/leaderboard_quick.yaml]
+  protocol: configs/protocols/quick.yaml

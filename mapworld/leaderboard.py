@@ -34,6 +34,8 @@ import numpy as np
 
 from .atomic import atomic_open, write_json
 from .progress import duration
+from .protocol import Protocol, ProtocolError, build_caches, cache_folder, check_data, load_protocol, nested
+from .protocol import overlay as protocol_overlay
 
 RECORD = "record.json"
 BOOTSTRAP = 10_000
@@ -58,6 +60,7 @@ class Entry:
     ckpt: str | None = None
     tables: tuple[str, ...] = ()  # the ablation tables this entry is a row of (none: the main tables)
     seeds: tuple[int, ...] | None = None  # the entry's own seeds (none: the plan's)
+    settings: tuple[tuple[str, object], ...] = ()  # dotted config keys set on top (an lr of a sweep)
 
 
 @dataclass(frozen=True)
@@ -70,9 +73,23 @@ class Plan:
     overlays: tuple[str, ...]
     entries: tuple[Entry, ...]
     quick: bool
+    protocol: Protocol | None = None
+    protocol_file: str | None = None
+
+    def own_layers(self, entry: Entry) -> list[str]:
+        """The entry's configs and the plan's overlays, as written by hand."""
+        return [*entry.configs, *self.overlays]
+
+    def generated_layer(self, entry: Entry) -> Path | None:
+        """The config layer the leaderboard writes on top of an entry (:func:`write_generated_layers`): the
+        protocol's settings and the entry's own ``set``; None where there is neither."""
+        if self.protocol is None and not entry.settings:
+            return None
+        return self.results / "overlays" / f"{entry.name}.yaml"
 
     def layers(self, entry: Entry) -> list[str]:
-        return [*entry.configs, *self.overlays]
+        top = self.generated_layer(entry)
+        return self.own_layers(entry) + ([str(top)] if top is not None else [])
 
     def seeds_of(self, entry: Entry) -> tuple[int, ...]:
         """The entry's own ``seeds`` where it has them, else the plan's; ``--quick`` runs the quick
@@ -85,19 +102,19 @@ def load_plan(path: str, quick: bool = False, results: str | None = None) -> Pla
     from omegaconf import OmegaConf
 
     raw = OmegaConf.to_container(OmegaConf.load(path))
-    known = {"results", "split", "seeds", "reference", "overlays", "entries", "quick"}
+    known = {"results", "split", "seeds", "reference", "overlays", "entries", "quick", "protocol"}
     for key in raw:
         if key not in known:
             raise LeaderboardError(f"{path}: unknown key {key!r}; expected one of {sorted(known)}")
     section = raw.get("quick") or {}
     if quick and not section:
-        raise LeaderboardError(f"{path}: --quick needs a 'quick' section (seeds, overlays)")
+        raise LeaderboardError(f"{path}: --quick needs a 'quick' section (seeds, overlays, protocol)")
     seeds = section.get("seeds", raw.get("seeds", [0])) if quick else raw.get("seeds", [0])
     overlays = list(raw.get("overlays") or []) + (list(section.get("overlays") or []) if quick else [])
     entries = []
     for i, item in enumerate(raw.get("entries") or []):
         where = f"{path}: entries[{i}]"
-        unknown = set(item) - {"name", "config", "prepare", "ckpt", "table", "seeds"}
+        unknown = set(item) - {"name", "config", "prepare", "ckpt", "table", "seeds", "set"}
         if unknown:
             raise LeaderboardError(f"{where}: unknown key {sorted(unknown)[0]!r}")
         if "name" not in item or "config" not in item:
@@ -114,9 +131,13 @@ def load_plan(path: str, quick: bool = False, results: str | None = None) -> Pla
                                         or not all(isinstance(v, int) for v in entry_seeds)):
             raise LeaderboardError(f"{where} ({item['name']}): seeds must be a non-empty list of integers, "
                                    f"got {entry_seeds!r}")
+        settings = item.get("set") or {}
+        if not isinstance(settings, dict) or not all(isinstance(k, str) and "." in k for k in settings):
+            raise LeaderboardError(f"{where} ({item['name']}): set must map dotted config keys "
+                                   f"(model.init_args.lr) to values, got {settings!r}")
         entries.append(Entry(item["name"], configs, tuple(tuple(str(a) for a in c) for c in item.get("prepare") or ()),
                              item.get("ckpt"), tuple([tables] if isinstance(tables, str) else tables),
-                             None if entry_seeds is None else tuple(entry_seeds)))
+                             None if entry_seeds is None else tuple(entry_seeds), tuple(sorted(settings.items()))))
     names = [e.name for e in entries]
     if not entries or len(set(names)) != len(names):
         raise LeaderboardError(f"{path}: entries must be a non-empty list of distinct names (got {names})")
@@ -129,8 +150,18 @@ def load_plan(path: str, quick: bool = False, results: str | None = None) -> Pla
     folder = Path(results or raw.get("results", "results/leaderboard"))
     if quick and results is None:
         folder = folder.with_name(folder.name + "_quick")
-    return Plan(str(path), folder, str(raw.get("split", "test")), tuple(int(s) for s in seeds), reference,
-                tuple(overlays), tuple(entries), quick)
+    split = str(raw.get("split", "test"))
+    protocol, protocol_file = None, section.get("protocol", raw.get("protocol")) if quick else raw.get("protocol")
+    if protocol_file:
+        try:
+            protocol = load_protocol(protocol_file)
+        except ProtocolError as err:
+            raise LeaderboardError(f"{path}: protocol: {err}") from None
+        if split != protocol.test_split:
+            raise LeaderboardError(f"{path}: split {split!r} is not the test split of protocol {protocol.name} "
+                                   f"({protocol_file}: {protocol.test_split!r})")
+    return Plan(str(path), folder, split, tuple(int(s) for s in seeds), reference, tuple(overlays), tuple(entries),
+                quick, protocol, protocol_file)
 
 
 def files_hash(paths: list[str]) -> str:
@@ -217,6 +248,61 @@ def _commit() -> str:
     from .hub.release import source_commit
 
     return source_commit()
+
+
+def write_generated_layers(plan: Plan) -> None:
+    """Write the layer :meth:`Plan.generated_layer` names for every entry that has one (rewritten only
+    where it changed): the protocol's :func:`~mapworld.protocol.overlay` for the entry, with the feature
+    caches of a learned entry's data configuration (:func:`~mapworld.protocol.cache_folder`), and the
+    entry's ``set`` keys on top."""
+    from .lightning_cli import data_from_configs
+
+    for entry in plan.entries:
+        path = plan.generated_layer(entry)
+        if path is None:
+            continue
+        own, settings = plan.own_layers(entry), dict(entry.settings)
+        if plan.protocol is None:
+            layer = nested(settings)
+        else:
+            learned = trains(own) and not entry.ckpt
+            layer = protocol_overlay(plan.protocol, learned, settings)
+            _write_layer(path, layer, plan)
+            data = data_from_configs([*own, str(path)])
+            caches = dict(data.source.cache)  # the entry's own (checked against the protocol), then the protocol's
+            if learned:
+                caches.update({data.splits[stage]: cache_folder(plan.protocol, data.source.cache_spec(data.splits[stage]))
+                               for stage in plan.protocol.cache})
+            if caches:
+                layer = protocol_overlay(plan.protocol, learned, settings, caches)
+        _write_layer(path, layer, plan)
+
+
+def _write_layer(path: Path, layer: dict, plan: Plan) -> None:
+    import yaml
+
+    text = (f"# written by mapworld leaderboard ({plan.source}"
+            + (f", protocol {plan.protocol_file}" if plan.protocol_file else "") + "): do not edit\n"
+            + yaml.safe_dump(layer, sort_keys=True))
+    if not path.is_file() or path.read_text() != text:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_open(path, "w") as f:
+            f.write(text)
+
+
+def check_protocol(plan: Plan) -> None:
+    """Before anything trains: every entry's data follows the plan's protocol (its splits, profile,
+    sizes and caches; :func:`~mapworld.protocol.check_data`), or the leaderboard stops naming the entry
+    and the mismatch."""
+    from .lightning_cli import data_from_configs
+
+    if plan.protocol is None:
+        return
+    for entry in plan.entries:
+        try:
+            check_data(plan.protocol, data_from_configs(plan.layers(entry)), f"entry {entry.name}")
+        except ProtocolError as err:
+            raise LeaderboardError(str(err)) from None
 
 
 def identity_of_tested_split(plan: Plan, entry: Entry) -> str:
@@ -337,7 +423,7 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
         shutil.rmtree(directory)  # a partial or stale run is redone from the start
     directory.mkdir(parents=True)
     record = {"entry": entry.name, "seed": seed, "configs": layers, "given_ckpt": entry.ckpt, "config_hash": digest,
-              "split": plan.split, "machine": machine_name(),
+              "split": plan.split, "machine": machine_name(), "protocol": protocol_of(plan),
               "commit": _commit(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     t0 = time.perf_counter()
     try:
@@ -348,7 +434,8 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
         _write_json(record_file, record)
         return record
     spec = directory / "run_spec.json"
-    _write_json(spec, {"record": record, "prepare": [list(c) for c in entry.prepare]})
+    _write_json(spec, {"record": record, "prepare": [list(c) for c in entry.prepare],
+                       "build_caches": plan.protocol is not None and bool(plan.protocol.cache)})
     log = directory / "run.log"
     with open(log, "w") as f:
         # the commands are the top layer: the run's process hands them to fit_and_test
@@ -383,6 +470,12 @@ def fit_and_test(spec_file: str, main) -> None:
                       directory / f"prepare_{i}.log", f"prepare {' '.join(command)}")
         last = None
         if not ckpt and trains(layers):  # a reference planner is tested directly: no fit that only says so
+            if spec.get("build_caches"):  # the protocol's feature caches of this data configuration, once
+                from .lightning_cli import data_from_configs
+
+                t_cache = time.perf_counter()
+                record["caches_built"] = build_caches(data_from_configs(layers))
+                record["cache_s"] = round(time.perf_counter() - t_cache, 1)
             t_fit = time.perf_counter()
             out = _mapworld(main, ["fit", *config_args, *common, "--trainer.logger.init_args.name=fit"],
                             directory / "fit.log", "fit")
@@ -479,6 +572,13 @@ def existing_record(plan: Plan, entry: Entry, seed: int) -> dict:
     return {"entry": entry.name, "seed": seed, "status": "pending"}
 
 
+def protocol_of(plan: Plan) -> dict | None:
+    """What a record and the results folder say of the plan's protocol: name, identity, file."""
+    if plan.protocol is None:
+        return None
+    return {"name": plan.protocol.name, "identity": plan.protocol.identity(), "file": plan.protocol_file}
+
+
 def run(plan: Plan, echo=print, only: list[str] | None = None) -> list[dict]:
     """Every entry x seed (resuming), then :func:`collect`; ``only``: run just these entries now (a piece
     of a long leaderboard) and tabulate the others from their records. Refuses a results folder of
@@ -486,6 +586,8 @@ def run(plan: Plan, echo=print, only: list[str] | None = None) -> list[dict]:
     unknown = sorted(set(only or ()) - {e.name for e in plan.entries})
     if unknown:
         raise LeaderboardError(f"--only: {unknown[0]!r} is not an entry of {plan.source}")
+    write_generated_layers(plan)
+    check_protocol(plan)
     identities = identities_of_tested_split(plan)
     if len(set(identities.values())) != 1:
         raise LeaderboardError(f"entries are tested on different scenes (split identities {identities}); "
@@ -493,13 +595,17 @@ def run(plan: Plan, echo=print, only: list[str] | None = None) -> list[dict]:
     identity = next(iter(identities.values()))
     plan.results.mkdir(parents=True, exist_ok=True)
     marker = plan.results / "split.json"
+    protocol = protocol_of(plan)
     if marker.is_file():
         previous = json.loads(marker.read_text())
         if previous.get("identity") != identity:
             raise LeaderboardError(f"{plan.results} holds a leaderboard of split {previous.get('split')!r} with identity "
                                    f"{previous.get('identity')}; this config tests on {plan.split!r} with identity "
                                    f"{identity}: use another results folder")
-    _write_json(marker, {"split": plan.split, "identity": identity})
+        if previous.get("protocol") != protocol:
+            raise LeaderboardError(f"{plan.results} holds a leaderboard of protocol {previous.get('protocol')}; this config "
+                                   f"runs protocol {protocol}: use another results folder")
+    _write_json(marker, {"split": plan.split, "identity": identity, "protocol": protocol})
     records = []
     t0 = time.perf_counter()
     total, started = sum(len(plan.seeds_of(e)) for e in plan.entries if only is None or e.name in only), 0

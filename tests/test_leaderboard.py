@@ -10,7 +10,15 @@ import pytest
 import yaml
 
 from mapworld.hub import release_leaderboard
-from mapworld.leaderboard import LeaderboardError, identity_of_tested_split, load_plan, paired_bootstrap, run
+from mapworld.leaderboard import (
+    LeaderboardError,
+    check_protocol,
+    identity_of_tested_split,
+    load_plan,
+    paired_bootstrap,
+    run,
+    write_generated_layers,
+)
 
 ROOT = pathlib.Path(__file__).parents[1]
 
@@ -148,16 +156,38 @@ def test_paired_bootstrap_finds_a_real_gap_and_not_a_null_one():
     assert null["ci95"][0] < 0 < null["ci95"][1] and null["p_value"] > 0.5
 
 
-def test_shipped_leaderboards_list_every_zoo_entry_and_paper_ablation(monkeypatch):
+def test_shipped_leaderboards_list_every_zoo_entry_and_paper_ablation(monkeypatch, tmp_path):
     monkeypatch.chdir(ROOT)
-    main = load_plan("configs/leaderboard.yaml")
+    main = load_plan("configs/leaderboard.yaml", results=str(tmp_path / "main"))
     assert {e.configs[0] for e in main.entries} == {f"zoo/{p.name}" for p in (ROOT / "zoo").glob("*.yaml")}
-    # every entry, with or without a data section, on its own training subset, tests on the same scenes
+    # every entry, with or without a data section, on protocol 2: the same scenes, the same budget
+    write_generated_layers(main)
     assert len({identity_of_tested_split(main, e) for e in main.entries}) == 1
+    assert main.split == "test_curated" and main.protocol.name == "curated"
+    check_protocol(main)
+    for entry in main.entries:
+        layer = yaml.safe_load(main.generated_layer(entry).read_text())
+        assert layer["data"]["init_args"]["source"]["init_args"]["world"]["train_size"] == 10000
+        assert layer["trainer"]["limit_train_batches"] is None and layer["trainer"]["val_check_interval"] == 0.2
+        learned = entry.name not in ("human", "constant_velocity", "pdm_closed")
+        assert ("model" in layer) == learned, entry.name
+        if learned:  # one cache per data configuration: the sensor planners share theirs
+            assert set(layer["data"]["init_args"]["source"]["init_args"]["cache"]) == {"train"}
+    cache = {e.name: yaml.safe_load(main.generated_layer(e).read_text())["data"]["init_args"]["source"]["init_args"]
+             .get("cache", {}).get("train") for e in main.entries}
+    assert cache["transfuser"] == cache["map_world"] != cache["ego_mlp"] != cache["law"]  # LAW reads future frames
     assert main.seeds == (0, 1) and main.reference == "map_world" and not main.quick
+    assert {e.name for e in main.entries if e.seeds == (0, 1, 2)} == {"map_world", "map_only", "transfuser",
+                                                                       "diffusiondrive"}
     quick = load_plan("configs/leaderboard.yaml", quick=True)
-    assert quick.seeds == (0,) and quick.overlays == ("configs/leaderboard_quick.yaml",)
+    assert quick.seeds == (0,) and quick.protocol.name == "curated-quick" and quick.protocol.train_samples == 320
     assert str(quick.results).endswith("_quick")
+    sweep = load_plan("configs/sweeps/lr.yaml")
+    assert sweep.split == sweep.protocol.val_split == "val_curated"  # the sweep never sees test
+    lrs = {}
+    for entry in sweep.entries:
+        lrs.setdefault(entry.configs[0], []).append(dict(entry.settings)["model.init_args.lr"])
+    assert all(len(v) == 3 and v[2] / v[0] == pytest.approx(10, rel=0.1) for v in lrs.values())
     ablations = load_plan("configs/leaderboard_ablations.yaml")
     listed = {c for e in ablations.entries for c in e.configs[1:]}
     papers = {f"configs/ablations/{p.name}" for p in (ROOT / "configs" / "ablations").glob("*.yaml")
@@ -363,3 +393,84 @@ def test_best_and_last_checkpoints_and_a_still_rising_validation_curve(tmp_path)
     with open(val / "per_scene_step_0000400.csv", "w") as f:  # a plateau: the last two agree
         f.write("token,pdms\n" + "".join(f"t{i},{v + 0.10 + rng.normal(0, 0.02)}\n" for i, v in enumerate(base)))
     assert not last_two_evaluations(val)["still_rising"]
+
+
+@pytest.fixture()
+def protocol_plan(tmp_path, monkeypatch):
+    """A leaderboard on a protocol of the tiny world: 16 training samples at batch 4, 2 validations on 4 scenes,
+    8 test scenes, training read from a feature cache."""
+    monkeypatch.chdir(ROOT)
+    protocol = {"name": "tiny", "train_split": "train", "val_split": "val", "test_split": "test", "profile": "tiny",
+                "train_samples": 16, "val_scenes": 4, "evaluations": 2, "warmup_fraction": 0.25, "test_scenes": 8,
+                "cache": ["train"], "cache_root": str(tmp_path / "cache")}
+    (tmp_path / "protocol.yaml").write_text(yaml.safe_dump(protocol))
+    config = {"results": str(tmp_path / "results"), "split": "test", "seeds": [0], "reference": None,
+              "protocol": str(tmp_path / "protocol.yaml"), "overlays": ["configs/data/world_tiny.yaml"],
+              "entries": [{"name": "ego_mlp", "config": "zoo/ego_mlp.yaml", "set": {"data.init_args.batch_size": 4}}]}
+    (tmp_path / "leaderboard.yaml").write_text(yaml.safe_dump(config))
+    return tmp_path
+
+
+@pytest.mark.slow
+def test_a_protocol_sets_budget_validations_warmup_and_caches_and_refuses_other_data(protocol_plan):
+    import torch
+
+    plan = load_plan(str(protocol_plan / "leaderboard.yaml"))
+    (record,) = run(plan, echo=lambda *_: None)
+    assert record["status"] == "done", record.get("reason")
+    assert record["protocol"] == {"name": "tiny", "identity": plan.protocol.identity(),
+                                  "file": str(protocol_plan / "protocol.yaml")}
+    # one epoch of 16 samples at batch 4 (the zoo's 3 epochs and batch 64 do not count), validated twice on 4 scenes
+    assert [(p["step"], p["scenes"]) for p in record["val_curve"]] == [(2, 4), (4, 4)]
+    hparams = torch.load(record["last"]["ckpt"] if not record["last"]["same_as_best"] else record["ckpt"],
+                         map_location="cpu", weights_only=False)["hyper_parameters"]
+    assert (hparams["lr_schedule"], hparams["warmup_epochs"], hparams["warmup_steps"]) == ("cosine", 0.25, 0)
+    caches = sorted(record["caches_built"])
+    assert len(caches) == 1 and all((pathlib.Path(c) / "index.json").is_file() for c in caches)
+    assert sum(1 for r in csv.DictReader(open(record["per_scene"]))) == 8
+    # the caches serve the next run of the same data (another seed here): nothing is built again
+    more = yaml.safe_load((protocol_plan / "leaderboard.yaml").read_text())
+    more["seeds"] = [0, 1]
+    (protocol_plan / "leaderboard.yaml").write_text(yaml.safe_dump(more))
+    again = run(load_plan(str(protocol_plan / "leaderboard.yaml")), echo=lambda *_: None)
+    assert again[0].get("skipped") and again[1]["status"] == "done" and again[1]["caches_built"] == []
+    # bad input, refused before anything trains: a cache of other scenes for a split of the protocol ...
+    stale = protocol_plan / "stale.yaml"
+    stale.write_text(yaml.safe_dump({"data": {"init_args": {"source": {"init_args": {"cache": {"test": caches[0]}}}}}}))
+    more["overlays"].append(str(stale))
+    (protocol_plan / "leaderboard.yaml").write_text(yaml.safe_dump(more))
+    with pytest.raises(LeaderboardError, match="entry ego_mlp: the test cache does not match protocol tiny"):
+        run(load_plan(str(protocol_plan / "leaderboard.yaml")), echo=lambda *_: None)
+    # ... an uncurated test split under a protocol that tests on a curated one ...
+    protocol = yaml.safe_load((protocol_plan / "protocol.yaml").read_text())
+    (protocol_plan / "curated.yaml").write_text(yaml.safe_dump({**protocol, "test_split": "test_curated"}))
+    more["protocol"], more["overlays"] = str(protocol_plan / "curated.yaml"), more["overlays"][:1]
+    (protocol_plan / "leaderboard.yaml").write_text(yaml.safe_dump(more))
+    with pytest.raises(LeaderboardError, match="split 'test' is not the test split of protocol tiny"):
+        load_plan(str(protocol_plan / "leaderboard.yaml"))
+    # ... and a results folder of another protocol
+    (protocol_plan / "other.yaml").write_text(yaml.safe_dump({**protocol, "evaluations": 4}))
+    more["protocol"] = str(protocol_plan / "other.yaml")
+    (protocol_plan / "leaderboard.yaml").write_text(yaml.safe_dump(more))
+    with pytest.raises(LeaderboardError, match="holds a leaderboard of protocol"):
+        run(load_plan(str(protocol_plan / "leaderboard.yaml")), echo=lambda *_: None)
+
+
+def test_bad_protocols_are_refused_naming_the_field(tmp_path):
+    from mapworld.protocol import ProtocolError, load_protocol
+
+    good = yaml.safe_load((ROOT / "configs" / "protocols" / "curated.yaml").read_text())
+    for change, message in (
+        (lambda p: p.update(colour="red"), "unknown field 'colour'"),
+        (lambda p: p.pop("train_samples"), "missing field 'train_samples'"),
+        (lambda p: p.update(test_split="tset"), "test_split='tset' is not a split"),
+        (lambda p: p.update(evaluations=0), "evaluations=0: expected an integer >= 1"),
+        (lambda p: p.update(warmup_fraction=1.5), "warmup_fraction=1.5"),
+        (lambda p: p.update(cache=["val"]), "cache: 'val' is not one of"),
+        (lambda p: p.update(test_split="val_curated", test_scenes=100), "test_scenes=100 on the validation split"),
+    ):
+        bad = dict(good)
+        change(bad)
+        (tmp_path / "p.yaml").write_text(yaml.safe_dump(bad))
+        with pytest.raises(ProtocolError, match=message):
+            load_protocol(tmp_path / "p.yaml")

@@ -1,0 +1,14 @@
+# Benchmark protocol 2, "curated" (docs/leaderboard.md, "The protocol"): what configs/leaderboard.yaml
+# and configs/leaderboard_ablations.yaml put on every entry, last, through mapworld/protocol.py.
+name: curated
+train_split: train          # uncurated: a curated train scene costs about 9 drawn candidates (docs/world.md)
+val_split: val_curated
+test_split: test_curated
+profile: default            # 8 x 8 BEV tokens, a 32 x 32 planning BEV
+train_samples: 10000        # one epoch over the first 10 000 train scenes, for every learned entry and batch
+val_scenes: 512             # the fixed validation subset: the first 512 val_curated scenes
+evaluations: 5              # validations per run, evenly spaced; the best and the last checkpoints are tested
+warmup_fraction: 0.03       # linear warm-up over 3 % of the steps (3 of 100 epochs: DiffusionDrive, WoTE, MAP-World) ...
+lr_schedule: cosine         # ... then cosine to 0 at the end of the budget
+cache: [train]              # training reads a feature cache built once per data configuration
+cache_root: results/cache

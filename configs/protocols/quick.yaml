@@ -1,0 +1,13 @@
+# The --quick look at a protocol-2 leaderboard: its splits and profile on a tiny budget. Not a result.
+name: curated-quick
+train_split: train
+val_split: val_curated
+test_split: test_curated
+profile: default
+train_samples: 320
+val_scenes: 16
+evaluations: 2
+warmup_fraction: 0.03
+lr_schedule: cosine
+test_scenes: 200
+cache: []
