@@ -8,6 +8,8 @@ split: test_curated
 protocol: configs/protocols/curated.yaml
 seeds: [0, 1]
 reference: map_world  # the entry every other one is compared with, scene by scene (paired bootstrap)
+also_test: [test]     # the same checkpoints on the uncurated test split: how much curation changes the gaps
+compare: [[transfuser, ego_mlp], [ltf, ego_mlp], [map_world, diffusiondrive], [map_world, transfuser]]  # seeds resampled too
 overlays: []          # configs layered on every entry, after its own (e.g. a data overlay)
 entries:
   - {name: human, config: zoo/human.yaml}

@@ -394,15 +394,31 @@ def bench_sensor_ablation(configs: list[str], ckpt: str, split: str = "test", n:
             seen += len(batch["meta"]["token"])
             if n is not None and seen >= n:
                 break
-    result = {"benchmark": "sensor_ablation", "configs": configs, "ckpt": ckpt, "split": split, "scenes": seen}
+    from .metrics.intervals import paired_bootstrap
+
+    result = {"benchmark": "sensor_ablation", "configs": configs, "ckpt": ckpt, "split": split,
+              "split_name": data.splits[split], "scenes": seen}
+    per_scene = {}
     for variant, metric in scores.items():
         rows = metric.rows()
         groups = {"all": rows, "red_light": [r for r in rows if r["scenario_type"] == "red_light"],
                   "with_agents": [r for r in rows if with_agents[r["token"]]],
                   "without_agents": [r for r in rows if not with_agents[r["token"]]]}
         name = "blank_" + "_".join(variant) if variant else "full"
+        per_scene[name] = {g: {r["token"]: float(r["pdms"]) for r in rs} for g, rs in groups.items()}
         result[name] = {g: {"pdms": _mean(r["pdms"] for r in rs), "epdms": _mean(r["epdms"] for r in rs),
                             "scenes": len(rs)} for g, rs in groups.items()}
+    # the drop from blanking each input: full - blanked PDMS, scene by scene, with its paired 95 % interval
+    result["drop"] = {}
+    for name in (n for n in per_scene if n != "full"):
+        result["drop"][name] = {}
+        for group, full in per_scene["full"].items():
+            tokens = sorted(full)
+            if not tokens:
+                continue
+            test = paired_bootstrap(np.array([full[t] for t in tokens]),
+                                    np.array([per_scene[name][group][t] for t in tokens]), np.random.default_rng(0))
+            result["drop"][name][group] = {**test, "scenes": len(tokens)}
     return result
 
 

@@ -33,12 +33,12 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_open, write_json
+from .metrics.intervals import bootstrap_mean, paired_bootstrap, paired_bootstrap_over_seeds
 from .progress import duration
 from .protocol import Protocol, ProtocolError, build_caches, cache_folder, check_data, load_protocol, nested
 from .protocol import overlay as protocol_overlay
 
 RECORD = "record.json"
-BOOTSTRAP = 10_000
 V1 = ("v1_nc", "v1_dac", "v1_ep", "v1_ttc", "v1_c", "pdms")
 V2 = ("v2_nc", "v2_dac", "v2_ddc", "v2_tlc", "v2_ep", "v2_ttc", "v2_lk", "v2_hc", "v2_ec", "epdms")
 OPEN_LOOP = tuple(f"ol_{m}_at_{t}s" for m in ("l2", "col") for t in (1, 2, 3))
@@ -75,6 +75,8 @@ class Plan:
     quick: bool
     protocol: Protocol | None = None
     protocol_file: str | None = None
+    also_test: tuple[str, ...] = ()  # other splits every run is tested on too (its best checkpoint)
+    compare: tuple[tuple[str, str], ...] = ()  # entry pairs compared scene by scene, seeds resampled too
 
     def own_layers(self, entry: Entry) -> list[str]:
         """The entry's configs and the plan's overlays, as written by hand."""
@@ -97,12 +99,15 @@ class Plan:
         return entry.seeds if entry.seeds is not None and not self.quick else self.seeds
 
 
-def load_plan(path: str, quick: bool = False, results: str | None = None) -> Plan:
-    """The leaderboard config at ``path``; ``quick`` applies its ``quick`` section (seeds, overlays)."""
+def load_plan(path: str, quick: bool = False, results: str | None = None, overlays: list[str] | None = None) -> Plan:
+    """The leaderboard config at ``path``; ``quick`` applies its ``quick`` section (seeds, overlays,
+    protocol); ``overlays`` are layered after the config's own (``mapworld leaderboard --overlay``)."""
+    extra = list(overlays or [])
     from omegaconf import OmegaConf
 
     raw = OmegaConf.to_container(OmegaConf.load(path))
-    known = {"results", "split", "seeds", "reference", "overlays", "entries", "quick", "protocol"}
+    known = {"results", "split", "seeds", "reference", "overlays", "entries", "quick", "protocol", "also_test",
+             "compare"}
     for key in raw:
         if key not in known:
             raise LeaderboardError(f"{path}: unknown key {key!r}; expected one of {sorted(known)}")
@@ -110,7 +115,7 @@ def load_plan(path: str, quick: bool = False, results: str | None = None) -> Pla
     if quick and not section:
         raise LeaderboardError(f"{path}: --quick needs a 'quick' section (seeds, overlays, protocol)")
     seeds = section.get("seeds", raw.get("seeds", [0])) if quick else raw.get("seeds", [0])
-    overlays = list(raw.get("overlays") or []) + (list(section.get("overlays") or []) if quick else [])
+    overlays = list(raw.get("overlays") or []) + (list(section.get("overlays") or []) if quick else []) + extra
     entries = []
     for i, item in enumerate(raw.get("entries") or []):
         where = f"{path}: entries[{i}]"
@@ -160,8 +165,15 @@ def load_plan(path: str, quick: bool = False, results: str | None = None) -> Pla
         if split != protocol.test_split:
             raise LeaderboardError(f"{path}: split {split!r} is not the test split of protocol {protocol.name} "
                                    f"({protocol_file}: {protocol.test_split!r})")
+    compare = [tuple(p) for p in raw.get("compare") or []]
+    for pair in compare:
+        if len(pair) != 2 or any(name not in names for name in pair):
+            raise LeaderboardError(f"{path}: compare: {list(pair)} is not a pair of entries of {names}")
+    also_test = tuple(str(s) for s in raw.get("also_test") or ())
+    if split in also_test:
+        raise LeaderboardError(f"{path}: also_test: {split!r} is the split every entry is tested on already")
     return Plan(str(path), folder, split, tuple(int(s) for s in seeds), reference, tuple(overlays), tuple(entries),
-                quick, protocol, protocol_file)
+                quick, protocol, protocol_file, also_test, tuple(compare))
 
 
 def files_hash(paths: list[str]) -> str:
@@ -434,7 +446,7 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
         _write_json(record_file, record)
         return record
     spec = directory / "run_spec.json"
-    _write_json(spec, {"record": record, "prepare": [list(c) for c in entry.prepare],
+    _write_json(spec, {"record": record, "prepare": [list(c) for c in entry.prepare], "also_test": list(plan.also_test),
                        "build_caches": plan.protocol is not None and bool(plan.protocol.cache)})
     log = directory / "run.log"
     with open(log, "w") as f:
@@ -494,6 +506,13 @@ def fit_and_test(spec_file: str, main) -> None:
             if name == "test" or path is not None:
                 _mapworld(main, [*args, f"--trainer.logger.init_args.name={name}"]
                           + ([f"--ckpt_path={path}"] if path else []), directory / f"{name}.log", name.replace("_", " "))
+        for split in spec.get("also_test", ()):  # the same checkpoint on another split
+            name = f"test_on_{split}"
+            _mapworld(main, [*args, f"--data.init_args.test_split={split}", f"--trainer.logger.init_args.name={name}"]
+                      + ([f"--ckpt_path={ckpt}"] if ckpt else []), directory / f"{name}.log", name.replace("_", " "))
+            other = directory / name / "version_0" / "test_scores"
+            record.setdefault("also_test", {})[split] = {"per_scene": str(other / "per_scene.csv"),
+                                                         "summary": str(other / "summary.json")}
         scores = directory / "test" / "version_0" / "test_scores"
         record.update(status="done", ckpt=ckpt, per_scene=str(scores / "per_scene.csv"),
                       summary=str(scores / "summary.json"))
@@ -649,25 +668,6 @@ def _nanmean(values: list[float]) -> float | None:
     return float(np.mean(present)) if present else None
 
 
-def bootstrap_mean(values: np.ndarray, rng: np.random.Generator, n: int = BOOTSTRAP) -> tuple[float, float]:
-    """The 2.5 and 97.5 percentiles of the mean of ``values`` resampled with replacement ``n`` times."""
-    index = rng.integers(0, len(values), (n, len(values)))
-    means = values[index].mean(1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
-
-
-def paired_bootstrap(a: np.ndarray, b: np.ndarray, rng: np.random.Generator, n: int = BOOTSTRAP) -> dict:
-    """Mean of a - b over paired scenes, its 95 % bootstrap interval and the two-sided bootstrap
-    p-value of no difference (twice the share of resampled means on the far side of 0)."""
-    d = a - b
-    index = rng.integers(0, len(d), (n, len(d)))
-    means = d[index].mean(1)
-    p = 2 * min((means <= 0).mean(), (means >= 0).mean())
-    return {"mean_difference": float(d.mean()), "ci95": [float(np.percentile(means, 2.5)),
-                                                         float(np.percentile(means, 97.5))],
-            "p_value": float(min(1.0, p)), "scenes": int(len(d))}
-
-
 DESCRIPTION = "description.json"
 
 
@@ -801,6 +801,13 @@ def collect(plan: Plan, records: list[dict], identity: str, wall_s: float) -> di
         for t, v in scores.items():
             groups.setdefault(types[t], []).append(v)
         scenario[name] = {g: float(np.mean(v)) for g, v in sorted(groups.items())}
+    splits = {plan.split: {}}
+    for split in plan.also_test:
+        splits[split] = {"pdms": {name: _split_pdms(by_entry, name, split) for name in by_entry}}
+        splits[split]["pdms"] = {k: v for k, v in splits[split]["pdms"].items() if v is not None}
+    for split, table in splits.items():
+        table["compare"] = {f"{a} - {b}": _compare(by_entry, a, b, split if split != plan.split else None)
+                            for a, b in plan.compare}
     result = {"command": " ".join(["mapworld", "leaderboard", "--config", plan.source] + (["--quick"] if plan.quick else [])),
               "commit": _commit(), "split": plan.split, "split_identity": identity, "seeds": list(plan.seeds),
               "overlays": list(plan.overlays), "quick": plan.quick,
@@ -808,6 +815,7 @@ def collect(plan: Plan, records: list[dict], identity: str, wall_s: float) -> di
               "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
               "wall_s": round(wall_s, 1), "runs_wall_s": round(sum(r.get("wall_s", 0) for r in records), 1),
               "reference": ref, "rows": rows, "paired_vs_reference": comparisons, "per_scenario_pdms": scenario,
+              "protocol": protocol_of(plan), "splits": splits,
               "superseded": {**outdated, **superseded_entries(plan.results)},
               "failed": [{"entry": r["entry"], "seed": r["seed"], "reason": r.get("reason"), "log": r.get("log")}
                          for r in failed]}
@@ -816,6 +824,40 @@ def collect(plan: Plan, records: list[dict], identity: str, wall_s: float) -> di
     (plan.results / "leaderboard.md").write_text(markdown(result))
     _plots(plan.results, result)
     return result
+
+
+def _per_seed_scores(runs: list[dict], split: str | None) -> dict[str, dict[str, float]]:
+    """seed -> token -> PDMS of the finished runs, on the tested split (None) or an ``also_test`` one."""
+    out = {}
+    for r in runs:
+        if r["status"] != "done" or (split is not None and split not in r.get("also_test", {})):
+            continue
+        path = r["per_scene"] if split is None else r["also_test"][split]["per_scene"]
+        out[r["seed"]] = {t: _float(row["pdms"]) for t, row in _read_scenes(path).items()}
+    return out
+
+
+def _split_pdms(by_entry: dict, name: str, split: str) -> dict | None:
+    scores = _per_seed_scores(by_entry.get(name, []), split)
+    if not scores:
+        return None
+    means = [_nanmean(list(s.values())) for s in scores.values()]
+    return {"pdms": float(np.mean(means)), "pdms_std": float(np.std(means, ddof=1)) if len(means) > 1 else 0.0,
+            "seeds": len(means), "scenes": len(next(iter(scores.values())))}
+
+
+def _compare(by_entry: dict, a: str, b: str, split: str | None) -> dict | None:
+    """Entry ``a`` - entry ``b`` on the scenes both scored: the paired bootstrap of the seed means over
+    scenes, and over seeds and scenes (:func:`~mapworld.metrics.intervals.paired_bootstrap_over_seeds`)."""
+    sa, sb = _per_seed_scores(by_entry.get(a, []), split), _per_seed_scores(by_entry.get(b, []), split)
+    if not sa or not sb:
+        return None
+    tokens = sorted(set.intersection(*(set(s) for s in [*sa.values(), *sb.values()])))
+    ma = np.array([[s[t] for t in tokens] for s in sa.values()])
+    mb = np.array([[s[t] for t in tokens] for s in sb.values()])
+    return {"scenes_only": paired_bootstrap(ma.mean(0), mb.mean(0), np.random.default_rng(0)),
+            "seeds_and_scenes": paired_bootstrap_over_seeds(ma, mb, np.random.default_rng(0)),
+            "seeds": [sorted(sa), sorted(sb)]}
 
 
 SUPERSEDED = "superseded.json"
@@ -960,6 +1002,22 @@ def markdown(result: dict) -> str:
         for name, v in scenario.items():
             parts.append(f"| {name} | " + " | ".join(f"{v[t]:.3f}" if t in v else "-" for t in types) + " |")
         parts.append("")
+    for split, table in (result.get("splits") or {}).items():
+        if table.get("pdms"):
+            parts += [f"## PDMS on `{split}` (the same checkpoints)", "", "| entry | PDMS | seeds | scenes |",
+                      "|---|---|---|---|"]
+            parts += [f"| {n} | {v['pdms']:.3f} +- {v['pdms_std']:.3f} | {v['seeds']} | {v['scenes']} |"
+                      for n, v in table["pdms"].items()] + [""]
+        pairs = {k: v for k, v in table.get("compare", {}).items() if v}
+        if pairs:
+            parts += [f"## Compared pairs on `{split}`: per-scene PDMS difference, 95 % paired bootstrap", "",
+                      "| pair | mean difference | scenes only | seeds and scenes | seeds | scenes |",
+                      "|---|---|---|---|---|---|"]
+            for k, v in pairs.items():
+                one, two = v["scenes_only"]["ci95"], v["seeds_and_scenes"]["ci95"]
+                parts.append(f"| {k} | {v['scenes_only']['mean_difference']:+.4f} | [{one[0]:+.4f}, {one[1]:+.4f}] | "
+                             f"[{two[0]:+.4f}, {two[1]:+.4f}] | {v['seeds']} | {v['scenes_only']['scenes']} |")
+            parts.append("")
     if result["failed"]:
         parts += ["## Failed runs", ""] + [f"- {f['entry']} seed {f['seed']}: {f['reason']}" for f in result["failed"]]
     return "\n".join(parts) + "\n"

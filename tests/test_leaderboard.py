@@ -406,7 +406,9 @@ def protocol_plan(tmp_path, monkeypatch):
     (tmp_path / "protocol.yaml").write_text(yaml.safe_dump(protocol))
     config = {"results": str(tmp_path / "results"), "split": "test", "seeds": [0], "reference": None,
               "protocol": str(tmp_path / "protocol.yaml"), "overlays": ["configs/data/world_tiny.yaml"],
-              "entries": [{"name": "ego_mlp", "config": "zoo/ego_mlp.yaml", "set": {"data.init_args.batch_size": 4}}]}
+              "also_test": ["val"], "compare": [["ego_mlp", "constant_velocity"]],
+              "entries": [{"name": "ego_mlp", "config": "zoo/ego_mlp.yaml", "set": {"data.init_args.batch_size": 4}},
+                          {"name": "constant_velocity", "config": "zoo/constant_velocity.yaml"}]}
     (tmp_path / "leaderboard.yaml").write_text(yaml.safe_dump(config))
     return tmp_path
 
@@ -416,8 +418,20 @@ def test_a_protocol_sets_budget_validations_warmup_and_caches_and_refuses_other_
     import torch
 
     plan = load_plan(str(protocol_plan / "leaderboard.yaml"))
-    (record,) = run(plan, echo=lambda *_: None)
-    assert record["status"] == "done", record.get("reason")
+    record, reference = run(plan, echo=lambda *_: None)
+    assert record["status"] == reference["status"] == "done", record.get("reason")
+    assert "caches_built" not in reference and "model" not in yaml.safe_load(plan.generated_layer(plan.entries[1])
+                                                                              .read_text())  # nothing to train
+    # every run is tested on the other split too, and the pair is compared on both, seeds resampled as well
+    assert sum(1 for _ in csv.DictReader(open(record["also_test"]["val"]["per_scene"]))) == 4
+    splits = json.loads((plan.results / "leaderboard.json").read_text())["splits"]
+    assert splits["val"]["pdms"]["ego_mlp"]["scenes"] == 4
+    pair = splits["test"]["compare"]["ego_mlp - constant_velocity"]
+    ego = np.mean([float(r["pdms"]) for r in csv.DictReader(open(record["per_scene"]))])
+    cv = np.mean([float(r["pdms"]) for r in csv.DictReader(open(reference["per_scene"]))])
+    assert pair["scenes_only"]["mean_difference"] == pytest.approx(ego - cv) and pair["seeds"] == [[0], [0]]
+    assert pair["seeds_and_scenes"]["scenes"] == 8
+    assert "Compared pairs on `val`" in (plan.results / "leaderboard.md").read_text()
     assert record["protocol"] == {"name": "tiny", "identity": plan.protocol.identity(),
                                   "file": str(protocol_plan / "protocol.yaml")}
     # one epoch of 16 samples at batch 4 (the zoo's 3 epochs and batch 64 do not count), validated twice on 4 scenes
@@ -434,6 +448,7 @@ def test_a_protocol_sets_budget_validations_warmup_and_caches_and_refuses_other_
     (protocol_plan / "leaderboard.yaml").write_text(yaml.safe_dump(more))
     again = run(load_plan(str(protocol_plan / "leaderboard.yaml")), echo=lambda *_: None)
     assert again[0].get("skipped") and again[1]["status"] == "done" and again[1]["caches_built"] == []
+    assert again[1]["seed"] == 1
     # bad input, refused before anything trains: a cache of other scenes for a split of the protocol ...
     stale = protocol_plan / "stale.yaml"
     stale.write_text(yaml.safe_dump({"data": {"init_args": {"source": {"init_args": {"cache": {"test": caches[0]}}}}}}))
@@ -474,3 +489,28 @@ def test_bad_protocols_are_refused_naming_the_field(tmp_path):
         (tmp_path / "p.yaml").write_text(yaml.safe_dump(bad))
         with pytest.raises(ProtocolError, match=message):
             load_protocol(tmp_path / "p.yaml")
+
+
+def test_the_protocol_gpu_recipe_resolves_on_the_protocol(monkeypatch, tmp_path):
+    """configs/recipes/protocol_gpu.yaml on a protocol-2 entry keeps the protocol's budget, batch, lr and
+    schedule (here on the CPU: accelerator auto); it is part of the run's config hash."""
+    import dataclasses
+
+    from mapworld.leaderboard import files_hash
+    from mapworld.lightning_cli import lightning_cli
+
+    monkeypatch.chdir(ROOT)
+    plain = load_plan("configs/leaderboard.yaml", results=str(tmp_path))
+    gpu = load_plan("configs/leaderboard.yaml", results=str(tmp_path), overlays=["configs/recipes/protocol_gpu.yaml"])
+    gpu = dataclasses.replace(gpu, entries=tuple(e for e in gpu.entries if e.name == "transfuser"))
+    write_generated_layers(gpu)
+    (entry,) = gpu.entries
+    assert files_hash(gpu.layers(entry)) != files_hash(plain.layers(entry))
+    cli = lightning_cli([a for c in gpu.layers(entry) for a in ("--config", c)], run=False)
+    zoo_lr = yaml.safe_load((ROOT / "zoo" / "transfuser.yaml").read_text())["model"]["init_args"]["lr"]
+    assert (cli.model.lr, cli.model.warmup_epochs, cli.model.lr_schedule) == (zoo_lr, 0.03, "cosine")
+    data = cli.datamodule
+    assert (data.batch_size, data.num_workers, data.source.world.train_size, data.splits["test"]) == (
+        8, 8, 10000, "test_curated")
+    assert cli.trainer.max_epochs == 1 and cli.trainer.val_check_interval == 0.2
+    assert cli.trainer.precision == "32-true" and cli.trainer.limit_train_batches == 1.0

@@ -192,6 +192,11 @@ def test_bench_sensors_scores_the_split_once_per_blanked_sensor(tmp_path):
         groups = result[variant]
         assert groups["all"]["scenes"] == 8 == groups["with_agents"]["scenes"] + groups["without_agents"]["scenes"]
         assert 0.0 <= groups["all"]["pdms"] <= 1.0 and groups["all"]["epdms"] is not None
+    for variant in ("blank_camera", "blank_lidar"):  # the drop, scene by scene, with its paired interval
+        drop = result["drop"][variant]["all"]
+        assert drop["scenes"] == 8
+        assert drop["mean_difference"] == pytest.approx(result["full"]["all"]["pdms"] - result[variant]["all"]["pdms"], abs=2e-4)
+        assert drop["ci95"][0] <= drop["mean_difference"] <= drop["ci95"][1]
 
 
 def test_a_smaller_lidar_output_stride_gives_a_finer_bev_token_grid(tiny_batch):

@@ -16,6 +16,7 @@ ZOO = sorted((ROOT / "zoo").glob("*.yaml"))
 TINY = str(ROOT / "configs" / "data" / "world_tiny.yaml")
 OVERLAYS = sorted(p for p in (ROOT / "configs").rglob("*.yaml")
                   if "entries:" not in p.read_text()  # leaderboard configs list runs, they are not Lightning configs
+                  and p.parent.name != "protocols"  # benchmark protocols are specs (tests/test_leaderboard.py)
                   and "NavsimSource" not in p.read_text()  # NAVSIM data: tests/test_navsim.py runs it on its fixture
                   and str(p) != TINY)  # every run below layers it: its own run is the ego_mlp zoo entry's test
 # a CPU test machine runs GPU recipes on the CPU in full precision

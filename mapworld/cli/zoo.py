@@ -100,7 +100,7 @@ def _anchor_scores(args: argparse.Namespace) -> None:
 def _leaderboard(args: argparse.Namespace) -> None:
     from ..leaderboard import load_plan, run
 
-    plan = load_plan(args.config, quick=args.quick, results=args.results)
+    plan = load_plan(args.config, quick=args.quick, results=args.results, overlays=args.overlay)
     if args.rehash:
         from ..leaderboard import rehash_records
 
@@ -146,6 +146,9 @@ def add_commands(sub) -> None:
     lb.add_argument("--rehash", action="store_true",
                     help="move records written with the old byte hash of their configs to the content hash "
                          "where git shows the same configs, then tabulate")
+    lb.add_argument("--overlay", action="append", default=[], metavar="CFG",
+                    help="a config layered on every entry after the plan's overlays, e.g. a device recipe "
+                         "(configs/recipes/protocol_gpu.yaml); it is part of every run's config hash")
     lb.add_argument("--only", nargs="+", metavar="ENTRY", help="run just these entries now; tabulate the others "
                     "from their records (a resumable piece of a long leaderboard)")
     lb.set_defaults(func=_leaderboard)
