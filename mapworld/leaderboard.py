@@ -535,8 +535,11 @@ def checkpoint_step(path: Path) -> int:
 
 def checkpoints_to_test(saved: Path, log: Path) -> dict[str, Path]:
     """A fit's checkpoints to test: ``best`` (ModelCheckpoint's best on val, or the last one where the run
-    never validated) and ``last`` (``last.ckpt``) where it was saved at another step than the best."""
-    best = sorted(p for p in saved.glob("*.ckpt") if p.name != "last.ckpt")
+    never validated) and ``last`` (``last.ckpt``) where it was saved at another step than the best. The
+    newest state a fit keeps for resuming (``resume.ckpt``) is neither."""
+    from .runs import RESUME_NAME
+
+    best = sorted(p for p in saved.glob("*.ckpt") if p.name not in ("last.ckpt", RESUME_NAME))
     last = saved / "last.ckpt"
     if not best and not last.is_file():
         raise RunFailed("fit (no checkpoint)", log)

@@ -373,6 +373,7 @@ def test_best_and_last_checkpoints_and_a_still_rising_validation_curve(tmp_path)
     with pytest.raises(RunFailed, match="no checkpoint"):
         checkpoints_to_test(saved, tmp_path / "fit.log")
     torch.save({"global_step": 40}, saved / "last.ckpt")
+    torch.save({"global_step": 40}, saved / "resume.ckpt")  # the newest state, for resuming: never tested as the best
     assert checkpoints_to_test(saved, tmp_path / "fit.log") == {"best": saved / "last.ckpt"}  # never validated
     torch.save({"global_step": 20}, saved / "epoch=0-step=20.ckpt")
     assert checkpoints_to_test(saved, tmp_path / "fit.log") == {"best": saved / "epoch=0-step=20.ckpt",
