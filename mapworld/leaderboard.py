@@ -601,10 +601,10 @@ def protocol_of(plan: Plan) -> dict | None:
     return {"name": plan.protocol.name, "identity": plan.protocol.identity(), "file": plan.protocol_file}
 
 
-def run(plan: Plan, echo=print, only: list[str] | None = None) -> list[dict]:
-    """Every entry x seed (resuming), then :func:`collect`; ``only``: run just these entries now (a piece
-    of a long leaderboard) and tabulate the others from their records. Refuses a results folder of
-    another split."""
+def run(plan: Plan, echo=print, only: list[str] | None = None, only_seeds: list[int] | None = None) -> list[dict]:
+    """Every entry x seed (resuming), then :func:`collect`; ``only`` / ``only_seeds``: run just these
+    entries / seeds now (a piece of a long leaderboard) and tabulate the others from their records.
+    Refuses a results folder of another split or protocol."""
     unknown = sorted(set(only or ()) - {e.name for e in plan.entries})
     if unknown:
         raise LeaderboardError(f"--only: {unknown[0]!r} is not an entry of {plan.source}")
@@ -630,10 +630,13 @@ def run(plan: Plan, echo=print, only: list[str] | None = None) -> list[dict]:
     _write_json(marker, {"split": plan.split, "identity": identity, "protocol": protocol})
     records = []
     t0 = time.perf_counter()
-    total, started = sum(len(plan.seeds_of(e)) for e in plan.entries if only is None or e.name in only), 0
+    def now(entry: Entry, seed: int) -> bool:
+        return (only is None or entry.name in only) and (only_seeds is None or seed in only_seeds)
+
+    total, started = sum(now(e, s) for e in plan.entries for s in plan.seeds_of(e)), 0
     for entry in plan.entries:
         for i, seed in enumerate(plan.seeds_of(entry)):
-            if only is not None and entry.name not in only:
+            if not now(entry, seed):
                 record = existing_record(plan, entry, seed)
                 if i == 0 or record["status"] != "pending":
                     records.append(record)

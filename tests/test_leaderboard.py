@@ -118,6 +118,9 @@ def test_leaderboard_writes_every_table_resumes_and_reports_failures(plan_file, 
         ("constant_velocity", 0): "done", ("ego_mlp", 0): "done", ("ego_mlp", 1): "done", ("broken", 1): "failed",
         ("transfuser", 0): "pending"}
     assert "| transfuser | not run yet |" in (out / "leaderboard.md").read_text()
+    seeds = run(load_plan(str(plan_file)), echo=lambda *_: None, only=["ego_mlp"], only_seeds=[1])
+    assert {(r["entry"], r["seed"]) for r in seeds if r["status"] == "pending"} == {("transfuser", 0)}
+    assert next(r for r in seeds if (r["entry"], r["seed"]) == ("ego_mlp", 1))["skipped"]  # done: kept, not redone
     with pytest.raises(LeaderboardError, match="'nobody' is not an entry"):
         run(load_plan(str(plan_file)), echo=lambda *_: None, only=["nobody"])
     # a results folder of another split is refused

@@ -108,7 +108,7 @@ def _leaderboard(args: argparse.Namespace) -> None:
         print(f"leaderboard: {len(changed)} record(s) moved to the content hash")
         records = run(plan, only=[])  # tabulate again with the new hashes
     else:
-        records = run(plan, only=args.only)
+        records = run(plan, only=args.only, only_seeds=args.seeds)
     failed = [r for r in records if r["status"] == "failed"]
     pending = [r for r in records if r["status"] == "pending"]
     table = json.loads((plan.results / "leaderboard.json").read_text()).get("rows", [])
@@ -146,6 +146,8 @@ def add_commands(sub) -> None:
     lb.add_argument("--rehash", action="store_true",
                     help="move records written with the old byte hash of their configs to the content hash "
                          "where git shows the same configs, then tabulate")
+    lb.add_argument("--seeds", nargs="+", type=int, metavar="SEED", help="run just these seeds now (of the entries "
+                    "run now); tabulate the others from their records")
     lb.add_argument("--overlay", action="append", default=[], metavar="CFG",
                     help="a config layered on every entry after the plan's overlays, e.g. a device recipe "
                          "(configs/recipes/protocol_gpu.yaml); it is part of every run's config hash")
