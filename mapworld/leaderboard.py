@@ -477,17 +477,18 @@ def fit_and_test(spec_file: str, main) -> None:
     common = [f"--seed_everything={seed}", f"--trainer.logger.init_args.save_dir={directory}",
               "--trainer.logger.init_args.version=0", "--trainer.enable_progress_bar=false"]
     try:
+        # the protocol's feature caches of this data configuration, once, first: the prepare commands read them
+        if spec.get("build_caches") and not ckpt and trains(layers):
+            from .lightning_cli import data_from_configs
+
+            t_cache = time.perf_counter()
+            record["caches_built"] = build_caches(data_from_configs(layers))
+            record["cache_s"] = round(time.perf_counter() - t_cache, 1)
         for i, command in enumerate(spec["prepare"]):
             _mapworld(main, [*command, *(a for c in layers for a in ("--data", c)), "--if-missing"],
                       directory / f"prepare_{i}.log", f"prepare {' '.join(command)}")
         last = None
         if not ckpt and trains(layers):  # a reference planner is tested directly: no fit that only says so
-            if spec.get("build_caches"):  # the protocol's feature caches of this data configuration, once
-                from .lightning_cli import data_from_configs
-
-                t_cache = time.perf_counter()
-                record["caches_built"] = build_caches(data_from_configs(layers))
-                record["cache_s"] = round(time.perf_counter() - t_cache, 1)
             t_fit = time.perf_counter()
             out = _mapworld(main, ["fit", *config_args, *common, "--trainer.logger.init_args.name=fit"],
                             directory / "fit.log", "fit")

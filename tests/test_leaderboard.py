@@ -411,7 +411,9 @@ def protocol_plan(tmp_path, monkeypatch):
     config = {"results": str(tmp_path / "results"), "split": "test", "seeds": [0], "reference": None,
               "protocol": str(tmp_path / "protocol.yaml"), "overlays": ["configs/data/world_tiny.yaml"],
               "also_test": ["val"], "compare": [["ego_mlp", "constant_velocity"]],
-              "entries": [{"name": "ego_mlp", "config": "zoo/ego_mlp.yaml", "set": {"data.init_args.batch_size": 4}},
+              # a prepare command reads the run's data, cache included: the cache is built first
+              "entries": [{"name": "ego_mlp", "config": "zoo/ego_mlp.yaml", "set": {"data.init_args.batch_size": 4},
+                           "prepare": [["anchors", "--k", "2", "--dims", "xy", "--out", str(tmp_path / "anchors.npz")]]},
                           {"name": "constant_velocity", "config": "zoo/constant_velocity.yaml"}]}
     (tmp_path / "leaderboard.yaml").write_text(yaml.safe_dump(config))
     return tmp_path
@@ -443,6 +445,7 @@ def test_a_protocol_sets_budget_validations_warmup_and_caches_and_refuses_other_
     hparams = torch.load(record["last"]["ckpt"] if not record["last"]["same_as_best"] else record["ckpt"],
                          map_location="cpu", weights_only=False)["hyper_parameters"]
     assert (hparams["lr_schedule"], hparams["warmup_epochs"], hparams["warmup_steps"]) == ("cosine", 0.25, 0)
+    assert (protocol_plan / "anchors.npz").is_file()  # its prepare command read the cache built before it
     caches = sorted(record["caches_built"])
     assert len(caches) == 1 and all((pathlib.Path(c) / "index.json").is_file() for c in caches)
     assert sum(1 for r in csv.DictReader(open(record["per_scene"]))) == 8
