@@ -278,7 +278,8 @@ def write_generated_layers(plan: Plan) -> None:
             layer = nested(settings)
         else:
             learned = trains(own) and not entry.ckpt
-            layer = protocol_overlay(plan.protocol, learned, settings)
+            model_class = model_section(own)[0]
+            layer = protocol_overlay(plan.protocol, learned, settings, model_class=model_class)
             _write_layer(path, layer, plan)
             data = data_from_configs([*own, str(path)])
             caches = dict(data.source.cache)  # the entry's own (checked against the protocol), then the protocol's
@@ -286,7 +287,7 @@ def write_generated_layers(plan: Plan) -> None:
                 caches.update({data.splits[stage]: cache_folder(plan.protocol, data.source.cache_spec(data.splits[stage]))
                                for stage in plan.protocol.cache})
             if caches:
-                layer = protocol_overlay(plan.protocol, learned, settings, caches)
+                layer = protocol_overlay(plan.protocol, learned, settings, caches, model_class)
         _write_layer(path, layer, plan)
 
 
@@ -300,6 +301,19 @@ def _write_layer(path: Path, layer: dict, plan: Plan) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_open(path, "w") as f:
             f.write(text)
+
+
+def check_protocol_lr(plan: Plan, entry: Entry) -> None:
+    """A protocol that chooses learning rates (its ``lr``) must have one for every learned entry it runs
+    (or the entry sets its own: a sweep point); otherwise the run is refused, naming the sweep to run."""
+    protocol = plan.protocol
+    if protocol is None or not protocol.lr or entry.ckpt or not trains(plan.own_layers(entry)):
+        return
+    model_class = model_section(plan.own_layers(entry))[0]
+    if protocol.lr_of(model_class) is None and "model.init_args.lr" not in dict(entry.settings):
+        raise LeaderboardError(f"entry {entry.name}: protocol {protocol.name} has no lr for "
+                               f"{(model_class or '').rsplit('.', 1)[-1]}; run its points of configs/sweeps/lr.yaml "
+                               f"and add the pick to {plan.protocol_file} (lr)")
 
 
 def check_protocol(plan: Plan) -> None:
@@ -441,6 +455,7 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
     try:
         if entry.ckpt:
             check_checkpoint(entry)
+        check_protocol_lr(plan, entry)
     except LeaderboardError as err:
         record.update(status="failed", reason=str(err), log=None, wall_s=round(time.perf_counter() - t0, 1))
         _write_json(record_file, record)

@@ -45,6 +45,12 @@ class Protocol:
     test_scenes: int | None = None  # the first test_scenes scenes of test_split (None: the whole split)
     cache: tuple[str, ...] = CACHEABLE  # stages read from a feature cache built once per data configuration
     cache_root: str = "results/cache"
+    lr: tuple[tuple[str, float], ...] = ()  # (model class name, lr) of every family the lr sweep has chosen
+
+    def lr_of(self, model_class: str | None) -> float | None:
+        """The protocol's lr for a model class (``mapworld.models.transfuser.TransFuser`` or its name)."""
+        name = (model_class or "").rsplit(".", 1)[-1]
+        return dict(self.lr).get(name)
 
     def identity(self) -> str:
         """sha256 (16 hex digits) of the protocol's fields: what every record of it carries."""
@@ -71,6 +77,11 @@ def load_protocol(path: str | Path) -> Protocol:
     if missing:
         raise ProtocolError(f"{path}: missing field {missing[0]!r}")
     raw["cache"] = tuple(raw.get("cache", CACHEABLE))
+    lrs = raw.get("lr") or {}
+    if not isinstance(lrs, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0
+                                            for v in lrs.values()):
+        raise ProtocolError(f"{path}: lr must map model class names to positive learning rates, got {lrs!r}")
+    raw["lr"] = tuple(sorted((str(k), float(v)) for k, v in lrs.items()))
     protocol = Protocol(**raw)
     for field in ("train_split", "val_split", "test_split"):
         if getattr(protocol, field) not in SPLITS:
@@ -121,10 +132,11 @@ def _size_keys(protocol: Protocol) -> dict:
     return sizes
 
 
-def overlay(protocol: Protocol, trainable: bool, settings: dict | None = None, caches: dict | None = None) -> dict:
+def overlay(protocol: Protocol, trainable: bool, settings: dict | None = None, caches: dict | None = None,
+            model_class: str | None = None) -> dict:
     """The config layer that puts an entry on ``protocol``: the data splits, sizes and profile, the
-    budget (one epoch, every batch) and validation points, and for a learned model the warm-up and
-    schedule; ``settings`` (dotted keys: an lr of a sweep) and ``caches`` (split -> cache folder: the
+    budget (one epoch, every batch) and validation points, and for a learned model the warm-up,
+    schedule and the protocol's lr of its ``model_class`` (where it has one); ``settings`` (dotted keys: an lr of a sweep) and ``caches`` (split -> cache folder: the
     source's whole mapping, which replaces the entry's) on top."""
     init = {"profile": protocol.profile, "world": _size_keys(protocol)}
     if caches:
@@ -140,6 +152,8 @@ def overlay(protocol: Protocol, trainable: bool, settings: dict | None = None, c
     if trainable:
         layer["model"] = {"init_args": {"lr_schedule": protocol.lr_schedule, "warmup_steps": 0,
                                         "warmup_epochs": protocol.warmup_fraction, "schedule_epochs": None}}
+        if protocol.lr_of(model_class) is not None:
+            layer["model"]["init_args"]["lr"] = protocol.lr_of(model_class)
     return _merge(layer, nested(settings or {}))
 
 

@@ -406,7 +406,7 @@ def protocol_plan(tmp_path, monkeypatch):
     monkeypatch.chdir(ROOT)
     protocol = {"name": "tiny", "train_split": "train", "val_split": "val", "test_split": "test", "profile": "tiny",
                 "train_samples": 16, "val_scenes": 4, "evaluations": 2, "warmup_fraction": 0.25, "test_scenes": 8,
-                "cache": ["train"], "cache_root": str(tmp_path / "cache")}
+                "cache": ["train"], "cache_root": str(tmp_path / "cache"), "lr": {"EgoStatusMLP": 2.0e-4}}
     (tmp_path / "protocol.yaml").write_text(yaml.safe_dump(protocol))
     config = {"results": str(tmp_path / "results"), "split": "test", "seeds": [0], "reference": None,
               "protocol": str(tmp_path / "protocol.yaml"), "overlays": ["configs/data/world_tiny.yaml"],
@@ -414,7 +414,8 @@ def protocol_plan(tmp_path, monkeypatch):
               # a prepare command reads the run's data, cache included: the cache is built first
               "entries": [{"name": "ego_mlp", "config": "zoo/ego_mlp.yaml", "set": {"data.init_args.batch_size": 4},
                            "prepare": [["anchors", "--k", "2", "--dims", "xy", "--out", str(tmp_path / "anchors.npz")]]},
-                          {"name": "constant_velocity", "config": "zoo/constant_velocity.yaml"}]}
+                          {"name": "constant_velocity", "config": "zoo/constant_velocity.yaml"},
+                          {"name": "transfuser", "config": "zoo/transfuser.yaml"}]}  # no protocol lr: refused
     (tmp_path / "leaderboard.yaml").write_text(yaml.safe_dump(config))
     return tmp_path
 
@@ -424,8 +425,9 @@ def test_a_protocol_sets_budget_validations_warmup_and_caches_and_refuses_other_
     import torch
 
     plan = load_plan(str(protocol_plan / "leaderboard.yaml"))
-    record, reference = run(plan, echo=lambda *_: None)
+    record, reference, unswept = run(plan, echo=lambda *_: None)
     assert record["status"] == reference["status"] == "done", record.get("reason")
+    assert unswept["status"] == "failed" and "protocol tiny has no lr for TransFuser" in unswept["reason"]
     assert "caches_built" not in reference and "model" not in yaml.safe_load(plan.generated_layer(plan.entries[1])
                                                                               .read_text())  # nothing to train
     # every run is tested on the other split too, and the pair is compared on both, seeds resampled as well
@@ -445,6 +447,7 @@ def test_a_protocol_sets_budget_validations_warmup_and_caches_and_refuses_other_
     hparams = torch.load(record["last"]["ckpt"] if not record["last"]["same_as_best"] else record["ckpt"],
                          map_location="cpu", weights_only=False)["hyper_parameters"]
     assert (hparams["lr_schedule"], hparams["warmup_epochs"], hparams["warmup_steps"]) == ("cosine", 0.25, 0)
+    assert hparams["lr"] == 2.0e-4  # the protocol's, not the zoo config's
     assert (protocol_plan / "anchors.npz").is_file()  # its prepare command read the cache built before it
     caches = sorted(record["caches_built"])
     assert len(caches) == 1 and all((pathlib.Path(c) / "index.json").is_file() for c in caches)
@@ -489,6 +492,7 @@ def test_bad_protocols_are_refused_naming_the_field(tmp_path):
         (lambda p: p.update(evaluations=0), "evaluations=0: expected an integer >= 1"),
         (lambda p: p.update(warmup_fraction=1.5), "warmup_fraction=1.5"),
         (lambda p: p.update(cache=["val"]), "cache: 'val' is not one of"),
+        (lambda p: p.update(lr={"TransFuser": -1}), "lr must map model class names to positive learning rates"),
         (lambda p: p.update(test_split="val_curated", test_scenes=100), "test_scenes=100 on the validation split"),
     ):
         bad = dict(good)
@@ -515,7 +519,8 @@ def test_the_protocol_gpu_recipe_resolves_on_the_protocol(monkeypatch, tmp_path)
     assert files_hash(gpu.layers(entry)) != files_hash(plain.layers(entry))
     cli = lightning_cli([a for c in gpu.layers(entry) for a in ("--config", c)], run=False)
     zoo_lr = yaml.safe_load((ROOT / "zoo" / "transfuser.yaml").read_text())["model"]["init_args"]["lr"]
-    assert (cli.model.lr, cli.model.warmup_epochs, cli.model.lr_schedule) == (zoo_lr, 0.03, "cosine")
+    lr = gpu.protocol.lr_of("TransFuser") or zoo_lr  # the protocol's pick where the sweep has made one
+    assert (cli.model.lr, cli.model.warmup_epochs, cli.model.lr_schedule) == (lr, 0.03, "cosine")
     data = cli.datamodule
     assert (data.batch_size, data.num_workers, data.source.world.train_size, data.splits["test"]) == (
         8, 8, 10000, "test_curated")
