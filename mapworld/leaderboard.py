@@ -727,7 +727,7 @@ def _describe(plan: Plan, entry: Entry, ckpt: str | None, runs: int = 10) -> dic
     threads = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
-        latency = time_plans({entry.name: model}, collate([cli.datamodule.dataset(plan.split)[0]]), runs, 3)[entry.name]
+        latency = time_plans({entry.name: model}, collate([cli.datamodule.source.dataset(plan.split)[0]]), runs, 3)[entry.name]
     finally:
         torch.set_num_threads(threads)
     inputs = set(getattr(model, "inputs", ()))

@@ -404,11 +404,12 @@ def protocol_plan(tmp_path, monkeypatch):
     """A leaderboard on a protocol of the tiny world: 16 training samples at batch 4, 2 validations on 4 scenes,
     8 test scenes, training read from a feature cache."""
     monkeypatch.chdir(ROOT)
-    protocol = {"name": "tiny", "train_split": "train", "val_split": "val", "test_split": "test", "profile": "tiny",
+    # tested on ood: a split whose name is not a stage's (the data module's "test" stage reads it)
+    protocol = {"name": "tiny", "train_split": "train", "val_split": "val", "test_split": "ood", "profile": "tiny",
                 "train_samples": 16, "val_scenes": 4, "evaluations": 2, "warmup_fraction": 0.25, "test_scenes": 8,
                 "cache": ["train"], "cache_root": str(tmp_path / "cache"), "lr": {"EgoStatusMLP": 2.0e-4}}
     (tmp_path / "protocol.yaml").write_text(yaml.safe_dump(protocol))
-    config = {"results": str(tmp_path / "results"), "split": "test", "seeds": [0], "reference": None,
+    config = {"results": str(tmp_path / "results"), "split": "ood", "seeds": [0], "reference": None,
               "protocol": str(tmp_path / "protocol.yaml"), "overlays": ["configs/data/world_tiny.yaml"],
               "also_test": ["val"], "compare": [["ego_mlp", "constant_velocity"]],
               # a prepare command reads the run's data, cache included: the cache is built first
@@ -434,7 +435,7 @@ def test_a_protocol_sets_budget_validations_warmup_and_caches_and_refuses_other_
     assert sum(1 for _ in csv.DictReader(open(record["also_test"]["val"]["per_scene"]))) == 4
     splits = json.loads((plan.results / "leaderboard.json").read_text())["splits"]
     assert splits["val"]["pdms"]["ego_mlp"]["scenes"] == 4
-    pair = splits["test"]["compare"]["ego_mlp - constant_velocity"]
+    pair = splits["ood"]["compare"]["ego_mlp - constant_velocity"]
     ego = np.mean([float(r["pdms"]) for r in csv.DictReader(open(record["per_scene"]))])
     cv = np.mean([float(r["pdms"]) for r in csv.DictReader(open(reference["per_scene"]))])
     assert pair["scenes_only"]["mean_difference"] == pytest.approx(ego - cv) and pair["seeds"] == [[0], [0]]
@@ -461,17 +462,17 @@ def test_a_protocol_sets_budget_validations_warmup_and_caches_and_refuses_other_
     assert again[1]["seed"] == 1
     # bad input, refused before anything trains: a cache of other scenes for a split of the protocol ...
     stale = protocol_plan / "stale.yaml"
-    stale.write_text(yaml.safe_dump({"data": {"init_args": {"source": {"init_args": {"cache": {"test": caches[0]}}}}}}))
+    stale.write_text(yaml.safe_dump({"data": {"init_args": {"source": {"init_args": {"cache": {"ood": caches[0]}}}}}}))
     more["overlays"].append(str(stale))
     (protocol_plan / "leaderboard.yaml").write_text(yaml.safe_dump(more))
-    with pytest.raises(LeaderboardError, match="entry ego_mlp: the test cache does not match protocol tiny"):
+    with pytest.raises(LeaderboardError, match="entry ego_mlp: the ood cache does not match protocol tiny"):
         run(load_plan(str(protocol_plan / "leaderboard.yaml")), echo=lambda *_: None)
     # ... an uncurated test split under a protocol that tests on a curated one ...
     protocol = yaml.safe_load((protocol_plan / "protocol.yaml").read_text())
     (protocol_plan / "curated.yaml").write_text(yaml.safe_dump({**protocol, "test_split": "test_curated"}))
     more["protocol"], more["overlays"] = str(protocol_plan / "curated.yaml"), more["overlays"][:1]
     (protocol_plan / "leaderboard.yaml").write_text(yaml.safe_dump(more))
-    with pytest.raises(LeaderboardError, match="split 'test' is not the test split of protocol tiny"):
+    with pytest.raises(LeaderboardError, match="split 'ood' is not the test split of protocol tiny"):
         load_plan(str(protocol_plan / "leaderboard.yaml"))
     # ... and a results folder of another protocol
     (protocol_plan / "other.yaml").write_text(yaml.safe_dump({**protocol, "evaluations": 4}))
