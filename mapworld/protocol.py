@@ -26,6 +26,9 @@ from pathlib import Path
 CACHEABLE = ("train",)
 
 
+LATER_FIELDS = {"lr": ()}  # field -> its default: fields added after the first protocol-2 runs (see identity)
+
+
 class ProtocolError(ValueError):
     """A protocol file, or a run that does not follow its protocol, with the field and the fix."""
 
@@ -53,8 +56,11 @@ class Protocol:
         return dict(self.lr).get(name)
 
     def identity(self) -> str:
-        """sha256 (16 hex digits) of the protocol's fields: what every record of it carries."""
-        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
+        """sha256 (16 hex digits) of the protocol's fields: what every record of it carries. A field added
+        after protocols were first run (:data:`LATER_FIELDS`) counts only when it is set, so the identity
+        of a protocol that does not use it is the one its records already carry."""
+        fields_ = {k: v for k, v in asdict(self).items() if not (k in LATER_FIELDS and v == LATER_FIELDS[k])}
+        return hashlib.sha256(json.dumps(fields_, sort_keys=True).encode()).hexdigest()[:16]
 
     def splits(self) -> dict[str, str]:
         return {"train": self.train_split, "val": self.val_split, "test": self.test_split}

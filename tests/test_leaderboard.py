@@ -527,3 +527,16 @@ def test_the_protocol_gpu_recipe_resolves_on_the_protocol(monkeypatch, tmp_path)
         8, 8, 10000, "test_curated")
     assert cli.trainer.max_epochs == 1 and cli.trainer.val_check_interval == 0.2
     assert cli.trainer.precision == "32-true" and cli.trainer.limit_train_batches == 1.0
+
+
+def test_a_protocols_identity_follows_its_values(tmp_path):
+    """Every value counts; ``lr``, added after the first protocol-2 runs, counts only when set, so the records of
+    a protocol without one keep their identity."""
+    from mapworld.protocol import load_protocol
+
+    spec = yaml.safe_load((ROOT / "configs" / "protocols" / "lr_sweep.yaml").read_text())
+    identities = []
+    for change in ({}, {"lr": {}}, {"evaluations": 3}, {"lr": {"TransFuser": 1e-4}}):
+        (tmp_path / "p.yaml").write_text(yaml.safe_dump({**spec, **change}))
+        identities.append(load_protocol(tmp_path / "p.yaml").identity())
+    assert identities[0] == identities[1] and len(set(identities)) == 3
