@@ -21,6 +21,8 @@ import json
 from dataclasses import MISSING, asdict, dataclass, fields
 from pathlib import Path
 
+from .data.cache import nest_dotted as nested
+
 # the stage read from a feature cache: training reads its samples' features and targets only; validation and
 # test score the scenes, which a cache does not hold (WorldSource.scoring_dataset regenerates them)
 CACHEABLE = ("train",)
@@ -110,18 +112,6 @@ def load_protocol(path: str | Path) -> Protocol:
     if unknown:
         raise ProtocolError(f"{path}: cache: {unknown[0]!r} is not one of {', '.join(CACHEABLE)}")
     return protocol
-
-
-def nested(dotted: dict) -> dict:
-    """``{"model.init_args.lr": 1e-4}`` as nested mappings."""
-    tree: dict = {}
-    for key, value in dotted.items():
-        node = tree
-        *parents, leaf = key.split(".")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
-    return tree
 
 
 def _merge(base: dict, top: dict) -> dict:

@@ -109,7 +109,8 @@ def _flatten(node: dict, prefix: str = "") -> dict[str, np.ndarray]:
     return out
 
 
-def _nest(flat: dict) -> dict:
+def nest_dotted(flat: dict) -> dict:
+    """``{"a.b": v}`` as ``{"a": {"b": v}}`` (the inverse of flattening nested keys with dots)."""
     out: dict = {}
     for path, v in flat.items():
         node = out
@@ -337,7 +338,7 @@ class CachedDataset(Dataset):
         arrays, meta = self._shard(s)
         j = index - self.shards[s]["first"]
         flat = {k: decode(k, np.array(a[j])) for k, a in arrays.items()}
-        sample = _nest(flat)
+        sample = nest_dotted(flat)
         sample["meta"] = meta[j]
         for group in ("features", "targets", "scene"):
             sample.setdefault(group, {})
