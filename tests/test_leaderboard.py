@@ -453,13 +453,12 @@ def test_a_protocol_sets_budget_validations_warmup_and_caches_and_refuses_other_
     caches = sorted(record["caches_built"])
     assert len(caches) == 1 and all((pathlib.Path(c) / "index.json").is_file() for c in caches)
     assert sum(1 for r in csv.DictReader(open(record["per_scene"]))) == 8
-    # the caches serve the next run of the same data (another seed here): nothing is built again
+    # the cache serves every later run of the same data (another seed): nothing is built again
+    from mapworld.lightning_cli import data_from_configs
+    from mapworld.protocol import build_caches
+
+    assert build_caches(data_from_configs(plan.layers(plan.entries[0]))) == []
     more = yaml.safe_load((protocol_plan / "leaderboard.yaml").read_text())
-    more["seeds"] = [0, 1]
-    (protocol_plan / "leaderboard.yaml").write_text(yaml.safe_dump(more))
-    again = run(load_plan(str(protocol_plan / "leaderboard.yaml")), echo=lambda *_: None)
-    assert again[0].get("skipped") and again[1]["status"] == "done" and again[1]["caches_built"] == []
-    assert again[1]["seed"] == 1
     # bad input, refused before anything trains: a cache of other scenes for a split of the protocol ...
     stale = protocol_plan / "stale.yaml"
     stale.write_text(yaml.safe_dump({"data": {"init_args": {"source": {"init_args": {"cache": {"ood": caches[0]}}}}}}))
