@@ -550,18 +550,21 @@ def checkpoint_step(path: Path) -> int:
 
 
 def checkpoints_to_test(saved: Path, log: Path) -> dict[str, Path]:
-    """A fit's checkpoints to test: ``best`` (ModelCheckpoint's best on val, or the last one where the run
-    never validated) and ``last`` (``last.ckpt``) where it was saved at another step than the best. The
-    newest state a fit keeps for resuming (``resume.ckpt``) is neither."""
+    """A fit's checkpoints to test: ``best`` (ModelCheckpoint's best on val, or the final state where the run
+    never validated) and ``last``, the final state, where it is another step than the best. The final state
+    is the newer of ``last.ckpt`` and ``resume.ckpt``: ModelCheckpoint's ``save_last`` copies only the
+    checkpoints it saves, so where validation stopped improving its ``last.ckpt`` is the best one, and the
+    fit's own ``resume.ckpt`` (written at the end) holds the model the run ended with."""
     from .runs import RESUME_NAME
 
     best = sorted(p for p in saved.glob("*.ckpt") if p.name not in ("last.ckpt", RESUME_NAME))
-    last = saved / "last.ckpt"
-    if not best and not last.is_file():
+    final = [p for p in (saved / "last.ckpt", saved / RESUME_NAME) if p.is_file()]
+    if not best and not final:
         raise RunFailed("fit (no checkpoint)", log)
+    last = max(final, key=checkpoint_step) if final else None  # the first of equals: last.ckpt
     if not best:
         return {"best": last}
-    if last.is_file() and checkpoint_step(last) != checkpoint_step(best[-1]):
+    if last is not None and checkpoint_step(last) != checkpoint_step(best[-1]):
         return {"best": best[-1], "last": last}
     return {"best": best[-1]}
 

@@ -383,6 +383,12 @@ def test_best_and_last_checkpoints_and_a_still_rising_validation_curve(tmp_path)
                                                                 "last": saved / "last.ckpt"}
     torch.save({"global_step": 40}, saved / "epoch=0-step=20.ckpt")  # the best is the last step
     assert checkpoints_to_test(saved, tmp_path / "fit.log") == {"best": saved / "epoch=0-step=20.ckpt"}
+    # validation stopped improving at step 20: ModelCheckpoint's last.ckpt is that one, the run ended at step 60
+    torch.save({"global_step": 20}, saved / "epoch=0-step=20.ckpt")
+    torch.save({"global_step": 20}, saved / "last.ckpt")
+    torch.save({"global_step": 60}, saved / "resume.ckpt")
+    assert checkpoints_to_test(saved, tmp_path / "fit.log") == {"best": saved / "epoch=0-step=20.ckpt",
+                                                                "last": saved / "resume.ckpt"}
     val = tmp_path / "val_scores"
     val.mkdir()
     rng = np.random.default_rng(0)
