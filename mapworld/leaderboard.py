@@ -33,9 +33,10 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_open, write_json
+from .data.cache import nest_dotted
 from .metrics.intervals import bootstrap_mean, paired_bootstrap, paired_bootstrap_over_seeds
 from .progress import duration
-from .protocol import Protocol, ProtocolError, build_caches, cache_folder, check_data, load_protocol, nested
+from .protocol import Protocol, ProtocolError, build_caches, cache_folder, check_data, load_protocol
 from .protocol import overlay as protocol_overlay
 
 RECORD = "record.json"
@@ -275,7 +276,7 @@ def write_generated_layers(plan: Plan) -> None:
             continue
         own, settings = plan.own_layers(entry), dict(entry.settings)
         if plan.protocol is None:
-            layer = nested(settings)
+            layer = nest_dotted(settings)
         else:
             learned = trains(own) and not entry.ckpt
             model_class = model_section(own)[0]

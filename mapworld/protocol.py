@@ -21,7 +21,7 @@ import json
 from dataclasses import MISSING, asdict, dataclass, fields
 from pathlib import Path
 
-from .data.cache import nest_dotted as nested
+from .data.cache import nest_dotted
 
 # the stage read from a feature cache: training reads its samples' features and targets only; validation and
 # test score the scenes, which a cache does not hold (WorldSource.scoring_dataset regenerates them)
@@ -150,7 +150,7 @@ def overlay(protocol: Protocol, trainable: bool, settings: dict | None = None, c
                                         "warmup_epochs": protocol.warmup_fraction, "schedule_epochs": None}}
         if protocol.lr_of(model_class) is not None:
             layer["model"]["init_args"]["lr"] = protocol.lr_of(model_class)
-    return _merge(layer, nested(settings or {}))
+    return _merge(layer, nest_dotted(settings or {}))
 
 
 def cache_folder(protocol: Protocol, spec) -> Path:
