@@ -292,11 +292,33 @@ def write_generated_layers(plan: Plan) -> None:
         _write_layer(path, layer, plan)
 
 
-def _write_layer(path: Path, layer: dict, plan: Plan) -> None:
+def write_evaluation_caches_layer(plan: Plan, entry: Entry, directory: Path) -> Path | None:
+    """Under a protocol, the run's execution layer ``<run>/execution.yaml``: the caches of the splits it is
+    scored on (validation, test, ``also_test``; :data:`~mapworld.data.datamodule.EVALUATION_GROUPS`), built
+    once per data configuration and shared by every entry and seed that has it, like the training cache.
+
+    A cached sample is the generated one bit for bit (``mapworld.data.cache``), so the layer changes how
+    fast a run is scored, never what it scores: it goes last on the run's commands but is not one of the
+    record's ``configs`` and not in its ``config_hash``. Its folders go in the record
+    (``evaluation_caches``)."""
+    if plan.protocol is None:
+        return None
+    from .lightning_cli import data_from_configs
+
+    data = data_from_configs(plan.layers(entry))
+    splits = dict.fromkeys([data.splits["val"], data.splits["test"], *plan.also_test])
+    caches = {split: str(cache_folder(plan.protocol, data.source.cache_spec(split))) for split in splits}
+    path = directory / "execution.yaml"
+    layer = {"data": {"init_args": {"source": {"init_args": {"cache": {**data.source.cache, **caches}}}}}}
+    _write_layer(path, layer, plan, "the evaluation caches of this run; not part of its config hash")
+    return path
+
+
+def _write_layer(path: Path, layer: dict, plan: Plan, what: str = "do not edit") -> None:
     import yaml
 
     text = (f"# written by mapworld leaderboard ({plan.source}"
-            + (f", protocol {plan.protocol_file}" if plan.protocol_file else "") + "): do not edit\n"
+            + (f", protocol {plan.protocol_file}" if plan.protocol_file else "") + f"): {what}\n"
             + yaml.safe_dump(layer, sort_keys=True))
     if not path.is_file() or path.read_text() != text:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -462,8 +484,10 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
         _write_json(record_file, record)
         return record
     spec = directory / "run_spec.json"
+    execution = write_evaluation_caches_layer(plan, entry, directory)
     _write_json(spec, {"record": record, "prepare": [list(c) for c in entry.prepare], "also_test": list(plan.also_test),
-                       "build_caches": plan.protocol is not None and bool(plan.protocol.cache)})
+                       "build_caches": plan.protocol is not None,
+                       "execution": None if execution is None else str(execution)})
     log = directory / "run.log"
     with open(log, "w") as f:
         # the commands are the top layer: the run's process hands them to fit_and_test
@@ -489,17 +513,22 @@ def fit_and_test(spec_file: str, main) -> None:
     spec = json.loads(Path(spec_file).read_text())
     record, layers = spec["record"], spec["record"]["configs"]
     seed, ckpt = record["seed"], record["given_ckpt"]
-    config_args = [a for c in layers for a in ("--config", c)]
+    run_layers = layers + ([spec["execution"]] if spec.get("execution") else [])
+    config_args = [a for c in run_layers for a in ("--config", c)]
     common = [f"--seed_everything={seed}", f"--trainer.logger.init_args.save_dir={directory}",
               "--trainer.logger.init_args.version=0", "--trainer.enable_progress_bar=false"]
     try:
-        # the protocol's feature caches of this data configuration, once, first: the prepare commands read them
-        if spec.get("build_caches") and not ckpt and trains(layers):
+        # the protocol's caches of this data configuration (training, evaluation), once, first: the prepare
+        # commands read them
+        if spec.get("build_caches"):
             from .lightning_cli import data_from_configs
 
             t_cache = time.perf_counter()
-            record["caches_built"] = build_caches(data_from_configs(layers))
+            data = data_from_configs(run_layers)
+            record["caches_built"] = build_caches(data)
             record["cache_s"] = round(time.perf_counter() - t_cache, 1)
+            if spec.get("execution"):
+                record["evaluation_caches"] = {s: f for s, f in data.source.cache.items() if s != data.splits["train"]}
         for i, command in enumerate(spec["prepare"]):
             _mapworld(main, [*command, *(a for c in layers for a in ("--data", c)), "--if-missing"],
                       directory / f"prepare_{i}.log", f"prepare {' '.join(command)}")

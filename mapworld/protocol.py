@@ -23,8 +23,8 @@ from pathlib import Path
 
 from .data.cache import nest_dotted
 
-# the stage read from a feature cache: training reads its samples' features and targets only; validation and
-# test score the scenes, which a cache does not hold (WorldSource.scoring_dataset regenerates them)
+# the stage whose samples the protocol fixes as a feature cache (part of its identity). The leaderboard also
+# reads the splits it scores from caches (leaderboard.write_evaluation_caches_layer), which changes no score.
 CACHEABLE = ("train",)
 
 

@@ -13,6 +13,7 @@ from mapworld.hub import release_leaderboard
 from mapworld.leaderboard import (
     LeaderboardError,
     check_protocol,
+    files_hash,
     identity_of_tested_split,
     load_plan,
     paired_bootstrap,
@@ -435,8 +436,26 @@ def test_a_protocol_sets_budget_validations_warmup_and_caches_and_refuses_other_
     record, reference, unswept = run(plan, echo=lambda *_: None)
     assert record["status"] == reference["status"] == "done", record.get("reason")
     assert unswept["status"] == "failed" and "protocol tiny has no lr for TransFuser" in unswept["reason"]
-    assert "caches_built" not in reference and "model" not in yaml.safe_load(plan.generated_layer(plan.entries[1])
-                                                                              .read_text())  # nothing to train
+    assert "model" not in yaml.safe_load(plan.generated_layer(plan.entries[1]).read_text())  # nothing to train
+    # the scored splits are read from caches of each data configuration (a reference planner's too), which are
+    # not in the record's configs or hash, and score exactly what generating the scenes scores; neither planner
+    # reads sensors, so the constant-velocity run reads the caches the ego MLP's run built
+    assert reference["evaluation_caches"] == record["evaluation_caches"] and set(record["evaluation_caches"]) == {
+        "ood", "val"}
+    assert reference["caches_built"] == [] and set(record["evaluation_caches"].values()) < set(record["caches_built"])
+    execution = plan.results / "runs" / "constant_velocity" / "seed_0" / "execution.yaml"
+    assert str(execution) not in reference["configs"]
+    assert reference["config_hash"] == files_hash(reference["configs"])
+    for folder in reference["evaluation_caches"].values():
+        assert "scene" in json.loads((pathlib.Path(folder) / "index.json").read_text())["spec"]["groups"]
+    from mapworld.cli import main as mapworld_main
+
+    mapworld_main(["test", *(a for c in reference["configs"] for a in ("--config", c)),
+                   f"--trainer.logger.init_args.save_dir={protocol_plan / 'generated'}",
+                   "--trainer.logger.init_args.version=0", "--trainer.logger.init_args.name=cv",
+                   "--trainer.enable_progress_bar=false"])
+    generated = protocol_plan / "generated" / "cv" / "version_0" / "test_scores" / "per_scene.csv"
+    assert generated.read_text() == pathlib.Path(reference["per_scene"]).read_text()
     # every run is tested on the other split too, and the pair is compared on both, seeds resampled as well
     assert sum(1 for _ in csv.DictReader(open(record["also_test"]["val"]["per_scene"]))) == 4
     splits = json.loads((plan.results / "leaderboard.json").read_text())["splits"]
@@ -456,8 +475,9 @@ def test_a_protocol_sets_budget_validations_warmup_and_caches_and_refuses_other_
     assert (hparams["lr_schedule"], hparams["warmup_epochs"], hparams["warmup_steps"]) == ("cosine", 0.25, 0)
     assert hparams["lr"] == 2.0e-4  # the protocol's, not the zoo config's
     assert (protocol_plan / "anchors.npz").is_file()  # its prepare command read the cache built before it
-    caches = sorted(record["caches_built"])
-    assert len(caches) == 1 and all((pathlib.Path(c) / "index.json").is_file() for c in caches)
+    caches = [c for c in record["caches_built"] if pathlib.Path(c).name.startswith("train-")]
+    assert len(caches) == 1 and len(record["caches_built"]) == 3  # train, and ood and val (scored)
+    assert all((pathlib.Path(c) / "index.json").is_file() for c in record["caches_built"])
     assert sum(1 for r in csv.DictReader(open(record["per_scene"]))) == 8
     # the cache serves every later run of the same data (another seed): nothing is built again
     from mapworld.lightning_cli import data_from_configs

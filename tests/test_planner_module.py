@@ -33,14 +33,18 @@ def test_class_path_resolves_to_the_registered_class_or_names_itself():
 
 
 @pytest.mark.parametrize("name", ["constant_velocity", "human"])
-def test_validate_runs_the_metric_suite_like_mapworld_score(name, tmp_path):
-    dm = DrivingDataModule(WorldSource(WorldConfig(val_size=N), profile="tiny"), batch_size=8)
+def test_validate_and_test_run_the_metric_suite_like_mapworld_score(name, tmp_path):
+    dm = DrivingDataModule(WorldSource(WorldConfig(val_size=N), profile="tiny"), batch_size=8, test_split="val")
     trainer = L.Trainer(accelerator="cpu", logger=False, enable_checkpointing=False, enable_progress_bar=False,
                         default_root_dir=tmp_path)
     [logged] = trainer.validate(mapworld.create_model(name), datamodule=dm, verbose=False)
     reference = score_planner(name, "val", N, batch_size=8, workers=0)
-    for key in ("pdms", "epdms", "v1_ttc", "v2_ec", "ol_l2_at_3s", "mm_coverage"):
+    for key in ("pdms", "v1_ttc", "ol_l2_at_3s", "mm_coverage"):
         assert logged[f"val/{key}"] == pytest.approx(reference[key], abs=1e-4), key
+    assert "val/epdms" not in logged and "val/v2_ec" not in logged  # validation scores PDMS alone
+    [tested] = trainer.test(mapworld.create_model(name), datamodule=dm, verbose=False)
+    for key in ("pdms", "epdms", "v1_ttc", "v2_ec", "ol_l2_at_3s", "mm_coverage"):
+        assert tested[f"test/{key}"] == pytest.approx(reference[key], abs=1e-4), key
     summary = json.loads((tmp_path / "val_scores" / "summary.json").read_text())
     assert summary["scenes"] == N and summary["pdms"] == pytest.approx(reference["pdms"], abs=1e-4)
     rows = (tmp_path / "val_scores" / "per_scene.csv").read_text().splitlines()

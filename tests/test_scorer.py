@@ -61,6 +61,18 @@ def test_every_batch_gets_epdms_including_the_first(batch):
     assert not math.isnan(float(metric.compute()["epdms"]))
 
 
+def test_pdms_alone_equals_the_pdms_of_a_full_scoring(batch):
+    """Validation scores PDMS alone (no earlier-frame plan, no EPDMS); its values are the test's PDMS."""
+    plan = constant_velocity(batch["scene"]["ego_state"]) + 0.3 * torch.randn(N, 8, 3, generator=torch.Generator()
+                                                                                 .manual_seed(0)).clamp(-1, 1)
+    earlier, _ = reference_plan("human", batch)[1:]
+    alone = score_plans(plan, batch["scene"], epdms=False)
+    full = score_plans(plan, batch["scene"], earlier, batch["features"]["prev"]["ego_state"])
+    assert torch.equal(alone["pdms"], full["pdms"]) and alone["pdms"].std() > 0
+    assert all(torch.equal(alone[k], full[k]) for k in V1_KEYS)
+    assert "epdms" not in alone and "epdms" in full
+
+
 def test_per_scene_csv_and_summary(batch, tmp_path):
     m = DrivingScore()
     _update(m, batch, list(range(N)))

@@ -13,11 +13,13 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from .cache import CachedDataset, CacheSpec
+from .cache import CachedDataset, CacheSpec, read_index
 from .contract import ContractError, Dims, collate, to_torch, validate
 from .source import DataSource, is_training_split
 from .world.config import WorldConfig, split_identity
 from .world.generator import EmbeddedWorld
+
+EVALUATION_GROUPS = ("features", "targets", "scene", "meta")  # an evaluation split's cache: what scoring reads too
 
 
 class WorldDataset(Dataset):
@@ -65,8 +67,11 @@ class WorldSource(DataSource):
         for split in self.cache:
             self.world.size(split)
 
-    def cache_spec(self, split: str, groups: tuple[str, ...] = ("features", "targets", "meta"),
-                   shard_size: int = 256) -> CacheSpec:
+    def cache_spec(self, split: str, groups: tuple[str, ...] | None = None, shard_size: int = 256) -> CacheSpec:
+        """The spec of ``split``'s cache; by default a training split keeps what training reads (features,
+        targets, meta) and an evaluation split also the ``scene`` it is scored on."""
+        if groups is None:
+            groups = ("features", "targets", "meta") if is_training_split(split) else EVALUATION_GROUPS
         return CacheSpec(identity=self.identity(split), split=split, profile=self.profile, sensors=self.sensors,
                          future_sensors=self.future_sensors, groups=tuple(groups), size=self.world.size(split),
                          shard_size=shard_size)
@@ -82,8 +87,10 @@ class WorldSource(DataSource):
         return split_identity(self.world, split, self.profile)
 
     def scoring_dataset(self, split: str) -> Dataset:
-        """Generated without rendering (the ``scene`` does not depend on the sensors), even where a cache
-        serves the split: the cache holds no ``scene``."""
+        """The split's cache where it holds the ``scene``; otherwise generated without rendering (the
+        ``scene`` does not depend on the sensors)."""
+        if split in self.cache and "scene" in read_index(self.cache[split])["spec"]["groups"]:
+            return self.dataset(split)
         return WorldDataset(self.world, self.profile, split)
 
     def expert_trajectories(self, split: str, workers: int = 1) -> np.ndarray:

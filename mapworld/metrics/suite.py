@@ -18,9 +18,9 @@ from .scorer import MAX_SCORED_MODES, DrivingScore, write_results
 class MetricSuite(torch.nn.Module):
     """``update(batch, output, earlier)`` per batch; ``compute()`` and ``write(dir)`` at the end."""
 
-    def __init__(self, human_penalty_filter: bool = True, max_modes: int = MAX_SCORED_MODES):
+    def __init__(self, human_penalty_filter: bool = True, max_modes: int = MAX_SCORED_MODES, epdms: bool = True):
         super().__init__()
-        self.scores = DrivingScore(human_penalty_filter=human_penalty_filter, max_modes=max_modes)
+        self.scores = DrivingScore(human_penalty_filter=human_penalty_filter, max_modes=max_modes, epdms=epdms)
         self.openloop = OpenLoopMetrics()
         self.multimodal = MultiModalMetrics()
 

@@ -75,8 +75,10 @@ class PlannerModule(L.LightningModule):
         self.lr, self.weight_decay, self.lr_schedule, self.warmup_steps = lr, weight_decay, lr_schedule, warmup_steps
         self.warmup_epochs, self.schedule_epochs = warmup_epochs, schedule_epochs
         self.bev_images = bev_images
-        self.metrics = torch.nn.ModuleDict({stage: MetricSuite(human_penalty_filter, max_scored_modes)
-                                            for stage in ("val", "test")})
+        # validation scores PDMS alone: it chooses the checkpoint and draws the validation curve, and EPDMS would
+        # plan every scene a second time (the earlier frame, for EC); the test scores both
+        self.metrics = torch.nn.ModuleDict({stage: MetricSuite(human_penalty_filter, max_scored_modes,
+                                                               epdms=stage == "test") for stage in ("val", "test")})
 
     # -- what a planner provides ----------------------------------------------------------------
     def plan(self, batch: dict) -> PlannerOutput:
@@ -180,7 +182,8 @@ class PlannerModule(L.LightningModule):
         self.check_batch(batch)
         out = self.evaluation_plan(batch)
         # a privileged planner that ran PDM-Closed hands its result over (key "pdm_closed")
-        self.metrics[stage].update(batch, out, self.plan_earlier(batch), closed=out.get("pdm_closed"))
+        earlier = self.plan_earlier(batch) if self.metrics[stage].scores.with_epdms else None
+        self.metrics[stage].update(batch, out, earlier, closed=out.get("pdm_closed"))
         return out
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
