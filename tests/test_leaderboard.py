@@ -565,3 +565,25 @@ def test_a_protocols_identity_follows_its_values(tmp_path):
         (tmp_path / "p.yaml").write_text(yaml.safe_dump({**spec, **change}))
         identities.append(load_protocol(tmp_path / "p.yaml").identity())
     assert identities[0] == identities[1] and len(set(identities)) == 3
+
+
+@pytest.mark.slow
+def test_bench_protocol_measures_every_entry_and_projects_the_plan(protocol_plan):
+    from mapworld.bench_protocol import bench_protocol
+
+    plan = load_plan(str(protocol_plan / "leaderboard.yaml"))
+    report = bench_protocol([str(protocol_plan / "leaderboard.yaml")], seeds=[3], steps=2, scenes=4,
+                            only=["ego_mlp", "constant_velocity"])
+    rows = report["plans"][str(protocol_plan / "leaderboard.yaml")]["entries"]
+    ego, cv = rows["ego_mlp"], rows["constant_velocity"]
+    for row in (ego, cv):
+        assert row["seeds"] == 3 and row["load_ms"] > 0 and row["test_score_ms"] > 0 and row["startup_s"] > 0
+        assert row["run_total_s"] == pytest.approx(sum(row["run_s"].values()), abs=0.2)
+        assert row["total_s"] == pytest.approx(3 * row["run_total_s"] + row["caches_s"], abs=0.5)
+    # the ego MLP trains: one epoch of the protocol's samples at the measured rate, 2 validations of 4 scenes
+    assert ego["run_s"]["train"] == pytest.approx(plan.protocol.train_samples / ego["train_samples_per_s"], abs=0.1)
+    assert set(cv["run_s"]) == {"startup", "test"} and cv["cache_ms_per_sample"]["train"] is None
+    # neither reads sensors: the constant-velocity runs score from the caches the ego MLP's data built
+    assert ego["caches_s"] > 0 and cv["caches_s"] == 0
+    assert report["total_h"] == pytest.approx((ego["total_s"] + cv["total_s"]) / 3600, abs=0.01)
+    assert not (protocol_plan / "results").exists()  # measured on copies, nothing of the plan's results written

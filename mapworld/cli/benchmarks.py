@@ -22,6 +22,17 @@ def _bench(args: argparse.Namespace) -> None:
         print_result,
     )
 
+    if args.what == "protocol":
+        from ..bench_protocol import bench_protocol
+
+        if not args.plan:
+            raise ValueError("bench protocol: --plan configs/leaderboard.yaml [--plan ...] is required")
+        if args.plan_seeds and len(args.plan_seeds) != len(args.plan):
+            raise ValueError(f"bench protocol: --plan-seeds gives {len(args.plan_seeds)} counts for "
+                             f"{len(args.plan)} --plan files")
+        print_result(bench_protocol(args.plan, seeds=args.plan_seeds, steps=args.steps or 10, scenes=args.n or 32,
+                                    only=args.only))
+        return
     if args.what not in ("sensors", "diffusion-noise", "confidence", "world-model-target", "fingerprint") and args.n is None:
         args.n = 200
     if args.what not in ("latency", "backbone") and args.runs is None:
@@ -99,7 +110,7 @@ def add_commands(sub) -> None:
     b = sub.add_parser("bench", help="benchmarks; the last line printed is JSON")
     b.add_argument("what", choices=["data", "score", "train", "backbone", "schedule", "sensors", "latency", "diffusion-noise",
                                     "navsim-roundtrip", "navsim-official", "confidence", "world-model-target",
-                                    "fingerprint"],
+                                    "fingerprint", "protocol"],
                    help="schedule: fit a zoo config on its default schedule (timed), then test its best checkpoint; "
                         "backbone: TransFuser's backbone step for LiDAR grid / output stride options (--options); "
                         "sensors: PDMS of a checkpoint with the camera or the LiDAR blanked; "
@@ -110,7 +121,13 @@ def add_commands(sub) -> None:
                         "confidence: does a multi-mode planner's confidence learn (--steps, --n val scenes); "
                         "world-model-target: MAP-World's world-model CE for the expert vs a candidate 5 m aside; "
                         "fingerprint: hashes of samples and reference-planner scores, to check that a refactor "
-                        "changes no behaviour (--against an earlier run's output)")
+                        "changes no behaviour (--against an earlier run's output); "
+                        "protocol: every entry's measured run cost under its leaderboard's protocol and the "
+                        "projected total (--plan, --plan-seeds, --only; --steps training steps, --n scenes)")
+    b.add_argument("--plan", action="append", help="protocol: a leaderboard config (repeatable)")
+    b.add_argument("--plan-seeds", type=int, nargs="+", help="protocol: seeds per entry for each --plan "
+                   "(default: each plan's own)")
+    b.add_argument("--only", nargs="+", metavar="ENTRY", help="protocol: measure just these entries")
     b.add_argument("--models", nargs="+", help="latency: registered model names; ratios are against the last")
     b.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 8], help="latency: batch sizes")
     b.add_argument("--threads", type=int, default=2, help="latency, backbone: intra-op threads")
