@@ -40,6 +40,7 @@ from .protocol import Protocol, ProtocolError, build_caches, cache_folder, check
 from .protocol import overlay as protocol_overlay
 
 RECORD = "record.json"
+FITTED = "fitted.json"  # what a finished fit gives the tests: an interrupted run resumes after it
 V1 = ("v1_nc", "v1_dac", "v1_ep", "v1_ttc", "v1_c", "pdms")
 V2 = ("v2_nc", "v2_dac", "v2_ddc", "v2_tlc", "v2_ep", "v2_ttc", "v2_lk", "v2_hc", "v2_ec", "epdms")
 OPEN_LOOP = tuple(f"ol_{m}_at_{t}s" for m in ("l2", "col") for t in (1, 2, 3))
@@ -384,15 +385,15 @@ class RunFailed(RuntimeError):
         self.step, self.log = step, log
 
 
-def _mapworld(main, args: list[str], log: Path, step: str) -> str:
+def _mapworld(main, args: list[str], log: Path, step: str, append: bool = False) -> str:
     """``mapworld ARGS`` (``main``: :func:`mapworld.cli.main`) in this process, the run's own, its stdout
-    and stderr (and those of any process it starts, a DDP rank) written to ``log`` as from a shell; the
-    text of the log."""
+    and stderr (and those of any process it starts, a DDP rank) written to ``log`` as from a shell
+    (``append``: after what an earlier attempt wrote); the text of the log."""
     sys.stdout.flush()
     sys.stderr.flush()
     saved = os.dup(1), os.dup(2)
     code: int | str | None = 0
-    with open(log, "w") as f:
+    with open(log, "a" if append else "w") as f:
         os.dup2(f.fileno(), 1)
         os.dup2(f.fileno(), 2)
         try:
@@ -468,12 +469,24 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
         record = json.loads(record_file.read_text())
         if record.get("status") == "done" and record.get("config_hash") == digest:
             return {**record, "skipped": True}
-    if directory.exists():
-        shutil.rmtree(directory)  # a partial or stale run is redone from the start
-    directory.mkdir(parents=True)
-    record = {"entry": entry.name, "seed": seed, "configs": layers, "given_ckpt": entry.ckpt, "config_hash": digest,
-              "split": plan.split, "machine": machine_name(), "protocol": protocol_of(plan),
-              "commit": _commit(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    attempt = {"commit": _commit(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": machine_name(),
+               "started_epoch": time.time()}
+    earlier = interrupted_run(directory, digest)
+    if earlier is None:
+        if directory.exists():
+            shutil.rmtree(directory)  # a failed or stale run is redone from the start
+        directory.mkdir(parents=True)
+        record = {"entry": entry.name, "seed": seed, "configs": layers, "given_ckpt": entry.ckpt, "config_hash": digest,
+                  "split": plan.split, "machine": machine_name(), "protocol": protocol_of(plan),
+                  "commit": attempt["commit"], "started": attempt["started"], "attempts": []}
+    else:  # an interrupted run goes on from its last step checkpoint (fit_and_test)
+        record = earlier
+        record.setdefault("attempts", [])
+        for previous in record["attempts"]:
+            previous.setdefault("wall_s", round(last_activity(directory) - previous["started_epoch"], 1))
+        for key in ("status", "reason", "log", "interrupted", "wall_s"):
+            record.pop(key, None)
+    record["attempts"].append(attempt)
     t0 = time.perf_counter()
     try:
         if entry.ckpt:
@@ -486,22 +499,48 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
     spec = directory / "run_spec.json"
     execution = write_evaluation_caches_layer(plan, entry, directory)
     _write_json(spec, {"record": record, "prepare": [list(c) for c in entry.prepare], "also_test": list(plan.also_test),
-                       "build_caches": plan.protocol is not None,
+                       "build_caches": plan.protocol is not None, "resume": earlier is not None,
                        "execution": None if execution is None else str(execution)})
     log = directory / "run.log"
-    with open(log, "w") as f:
+    with open(log, "a" if earlier is not None else "w") as f:
         # the commands are the top layer: the run's process hands them to fit_and_test
         done = subprocess.run([sys.executable, "-c", "import sys; from mapworld.cli import main; from mapworld."
                                "leaderboard import fit_and_test; fit_and_test(sys.argv[1], main)", str(spec)],
                               stdout=f, stderr=subprocess.STDOUT)
     if not record_file.is_file():  # the process died before it could say how the run ended
         record.update(status="failed", reason=f"the run's process exited with code {done.returncode}; see {log}",
-                      log=str(log), wall_s=round(time.perf_counter() - t0, 1))
-        _write_json(record_file, record)
-        return record
-    record = json.loads(record_file.read_text())
-    record["wall_s"] = round(time.perf_counter() - t0, 1)
+                      log=str(log), interrupted=done.returncode < 0 or done.returncode in INTERRUPTED_CODES)
+    else:
+        record = json.loads(record_file.read_text())
+    record["attempts"][-1]["wall_s"] = round(time.perf_counter() - t0, 1)
+    record["wall_s"] = round(sum(a["wall_s"] for a in record["attempts"]), 1)  # every attempt's, interrupted ones too
     _write_json(record_file, record)
+    return record
+
+
+INTERRUPTED_CODES = (130, 137, 143)  # SIGINT, SIGKILL, SIGTERM through a shell
+
+
+def last_activity(directory: Path) -> float:
+    """When anything in a run's folder was last written (an interrupted attempt ended then)."""
+    return max((p.stat().st_mtime for p in directory.rglob("*") if p.is_file()), default=time.time())
+
+
+def interrupted_run(directory: Path, digest: str) -> dict | None:
+    """The record of a run of these configs that was interrupted, not failed: its process was killed (a
+    signal, the machine going away) before it wrote a record, or its record says so. A run that failed on
+    its own (a command's error) is redone from the start, not resumed from state its bug may have made."""
+    spec_file = directory / "run_spec.json"
+    if not spec_file.is_file():
+        return None
+    record = json.loads(spec_file.read_text())["record"]
+    if record.get("config_hash") != digest:
+        return None
+    if (directory / RECORD).is_file():
+        written = json.loads((directory / RECORD).read_text())
+        if not (written.get("status") == "failed" and written.get("interrupted")):
+            return None
+        record = {**written, "attempts": written.get("attempts", record.get("attempts", []))}
     return record
 
 
@@ -532,30 +571,43 @@ def fit_and_test(spec_file: str, main) -> None:
         for i, command in enumerate(spec["prepare"]):
             _mapworld(main, [*command, *(a for c in layers for a in ("--data", c)), "--if-missing"],
                       directory / f"prepare_{i}.log", f"prepare {' '.join(command)}")
-        last = None
-        if not ckpt and trains(layers):  # a reference planner is tested directly: no fit that only says so
+        from .runs import find_resumable
+
+        last, resume = None, bool(spec.get("resume"))
+        fitted_file = directory / FITTED
+        if resume and fitted_file.is_file():  # an earlier attempt finished the fit: only tests are left
+            fitted = json.loads(fitted_file.read_text())
+            record.update(fitted["record"])
+            ckpt, last = fitted["ckpt"], fitted["last"]
+        elif not ckpt and trains(layers):  # a reference planner is tested directly: no fit that only says so
+            saved = directory / "fit" / "version_0" / "checkpoints"
+            go_on = resume and find_resumable(directory, "fit") is not None  # from the last step checkpoint
             t_fit = time.perf_counter()
-            out = _mapworld(main, ["fit", *config_args, *common, "--trainer.logger.init_args.name=fit"],
-                            directory / "fit.log", "fit")
-            record["fit_s"] = round(time.perf_counter() - t_fit, 1)
+            out = _mapworld(main, ["fit", *config_args, *common, "--trainer.logger.init_args.name=fit"]
+                            + (["--ckpt_path=last"] if go_on else []), directory / "fit.log", "fit", append=go_on)
+            fit = {"fit_s": round(time.perf_counter() - t_fit, 1), "resumed": go_on}
             if "nothing to train" not in out:
-                fitted = checkpoints_to_test(directory / "fit" / "version_0" / "checkpoints", directory / "fit.log")
-                ckpt, last = str(fitted["best"]), fitted.get("last")
+                found = checkpoints_to_test(saved, directory / "fit.log")
+                ckpt, last = str(found["best"]), None if found.get("last") is None else str(found["last"])
                 val = directory / "fit" / "version_0" / "val_scores"
-                record["val_curve"] = validation_curve(val)
-                record["convergence"] = last_two_evaluations(val)
-            else:
-                record.pop("fit_s")
+                fit.update(val_curve=validation_curve(val), convergence=last_two_evaluations(val))
+                record.update(fit)
+                _write_json(fitted_file, {"record": fit, "ckpt": ckpt, "last": last})
         record["trained"] = "fit_s" in record
         args = ["test", *config_args, *common, "--trainer.limit_test_batches=null"]
-        for name, path in (("test", ckpt), ("test_last", last)):
-            if name == "test" or path is not None:
-                _mapworld(main, [*args, f"--trainer.logger.init_args.name={name}"]
-                          + ([f"--ckpt_path={path}"] if path else []), directory / f"{name}.log", name.replace("_", " "))
+
+        def test(name: str, extra: list[str], path: str | None) -> None:
+            if resume and (directory / name / "version_0" / "test_scores" / "summary.json").is_file():
+                return  # an earlier attempt finished this test
+            _mapworld(main, [*args, *extra, f"--trainer.logger.init_args.name={name}"]
+                      + ([f"--ckpt_path={path}"] if path else []), directory / f"{name}.log", name.replace("_", " "))
+
+        test("test", [], ckpt)
+        if last is not None:
+            test("test_last", [], last)
         for split in spec.get("also_test", ()):  # the same checkpoint on another split
             name = f"test_on_{split}"
-            _mapworld(main, [*args, f"--data.init_args.test_split={split}", f"--trainer.logger.init_args.name={name}"]
-                      + ([f"--ckpt_path={ckpt}"] if ckpt else []), directory / f"{name}.log", name.replace("_", " "))
+            test(name, [f"--data.init_args.test_split={split}"], ckpt)
             other = directory / name / "version_0" / "test_scores"
             record.setdefault("also_test", {})[split] = {"per_scene": str(other / "per_scene.csv"),
                                                          "summary": str(other / "summary.json")}

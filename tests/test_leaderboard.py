@@ -587,3 +587,51 @@ def test_bench_protocol_measures_every_entry_and_projects_the_plan(protocol_plan
     assert ego["caches_s"] > 0 and cv["caches_s"] == 0
     assert report["total_h"] == pytest.approx((ego["total_s"] + cv["total_s"]) / 3600, abs=0.01)
     assert not (protocol_plan / "results").exists()  # measured on copies, nothing of the plan's results written
+
+
+@pytest.mark.slow
+def test_an_interrupted_run_resumes_from_its_last_step_and_scores_as_an_uninterrupted_one(protocol_plan):
+    """The leaderboard's process group is killed mid-fit (as when the machine goes away); the next
+    leaderboard goes on from the run's last step checkpoint, counts both attempts' time, and ends with the
+    scores of a run that was never stopped."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    config = yaml.safe_load((protocol_plan / "leaderboard.yaml").read_text())
+    protocol = yaml.safe_load((protocol_plan / "protocol.yaml").read_text())
+    (protocol_plan / "protocol.yaml").write_text(yaml.safe_dump({**protocol, "train_samples": 96}))
+    (protocol_plan / "every_step.yaml").write_text("save_every_n_steps: 1\n")  # a step checkpoint after each step
+    ego = {**config["entries"][0], "prepare": [], "config": ["zoo/ego_mlp.yaml", str(protocol_plan / "every_step.yaml")]}
+    for name in ("stopped", "straight"):
+        (protocol_plan / f"{name}.yaml").write_text(yaml.safe_dump(
+            {**config, "results": str(protocol_plan / name), "also_test": [], "compare": [], "entries": [ego]}))
+    run(load_plan(str(protocol_plan / "straight.yaml")), echo=lambda *_: None)
+    straight = json.loads((protocol_plan / "straight" / "runs" / "ego_mlp" / "seed_0" / "record.json").read_text())
+
+    folder = protocol_plan / "stopped" / "runs" / "ego_mlp" / "seed_0"
+    first_validation = folder / "fit" / "version_0" / "val_scores" / "per_scene_step_0000012.csv"
+    board = subprocess.Popen([sys.executable, "-m", "mapworld", "leaderboard", "--config",
+                              str(protocol_plan / "stopped.yaml")], cwd=ROOT, start_new_session=True,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    while not first_validation.is_file() and board.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    os.killpg(board.pid, signal.SIGKILL)  # the leaderboard and its run's process, mid-fit
+    board.wait()
+    assert first_validation.is_file() and not (folder / "record.json").is_file()
+    from mapworld.leaderboard import checkpoint_step
+
+    stopped_at = checkpoint_step(folder / "fit" / "version_0" / "checkpoints" / "resume.ckpt")
+    assert 12 <= stopped_at < 24
+
+    [record] = run(load_plan(str(protocol_plan / "stopped.yaml")), echo=lambda *_: None)
+    assert record["status"] == "done" and record["resumed"] is True, record.get("reason")
+    assert len(record["attempts"]) == 2 and record["wall_s"] == pytest.approx(
+        sum(a["wall_s"] for a in record["attempts"]), abs=0.2) and record["attempts"][0]["wall_s"] > 0
+    assert [p["step"] for p in record["val_curve"]] == [p["step"] for p in straight["val_curve"]] == [12, 24]
+    assert "Restoring states from the checkpoint" in (folder / "fit.log").read_text()
+    assert pathlib.Path(record["per_scene"]).read_text() == pathlib.Path(straight["per_scene"]).read_text()
+    assert pathlib.Path(record["last"]["per_scene"]).read_text() == pathlib.Path(straight["last"]["per_scene"]).read_text()

@@ -9,7 +9,11 @@ Layout of a cache directory (one split)::
 
 Arrays are stored losslessly in compact dtypes (camera as uint8 x / 255, LiDAR as uint8 counts / 5,
 class maps as uint8) and decoded with the same arithmetic the world uses, so a cached sample
-equals the on-the-fly one bit for bit; encoding refuses any value it could not restore. Each
+equals the on-the-fly one bit for bit; encoding refuses any value it could not restore. The scene's
+rasters (``scene.*`` with two or more axes: the scorer's maps, about 4 MB a scene at ``default``
+and mostly constant) are zlib-compressed one sample at a time (``<key>.zlib``, with
+``<key>.offsets.npy`` and the dtype and shape in the manifest), about 100 x smaller, so a sample is
+still read alone. Each
 shard is built in a temporary directory and renamed into place, so an interrupted run leaves
 no half-written shard and a rerun resumes with the missing ones. Checksums are verified when a
 shard is first opened by a reader and by ``mapworld data verify DIR``, not on every read.
@@ -28,6 +32,7 @@ import json
 import multiprocessing as mp
 import os
 import shutil
+import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -99,6 +104,18 @@ def decode(key: str, stored: np.ndarray) -> np.ndarray:
     return np.asarray(stored).astype(np.float32) / np.float32(_SCALED[codec])
 
 
+def compressed(key: str, value: np.ndarray) -> bool:
+    """Whether ``key`` is stored zlib-compressed per sample (the module docstring)."""
+    return key.startswith("scene.") and np.ndim(value) >= 2
+
+
+def _write_compressed(tmp: Path, key: str, values: list[np.ndarray]) -> dict:
+    blobs = [zlib.compress(np.ascontiguousarray(v).tobytes(), 1) for v in values]
+    (tmp / f"{key}.zlib").write_bytes(b"".join(blobs))
+    np.save(tmp / f"{key}.offsets.npy", np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64))
+    return {"dtype": values[0].dtype.str, "shape": list(values[0].shape)}
+
+
 def _flatten(node: dict, prefix: str = "") -> dict[str, np.ndarray]:
     out = {}
     for k, v in node.items():
@@ -157,12 +174,12 @@ def _build_shard(job) -> dict:
     tmp = Path(directory) / "shards" / f"{_shard_name(shard)}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    files = {}
+    packed = {key: _write_compressed(tmp, key, values) for key, values in arrays.items() if compressed(key, values[0])}
     for key, values in arrays.items():
-        path = tmp / f"{key}.npy"
-        np.save(path, np.stack(values))
-        files[path.name] = _sha256(path)
-    manifest = {"shard": shard, "first": first, "count": count, "meta": meta, "files": files}
+        if key not in packed:
+            np.save(tmp / f"{key}.npy", np.stack(values))
+    files = {path.name: _sha256(path) for path in sorted(tmp.iterdir())}
+    manifest = {"shard": shard, "first": first, "count": count, "meta": meta, "files": files, "compressed": packed}
     (tmp / "manifest.json").write_text(json.dumps(manifest))
     os.replace(tmp, final)  # atomic: a shard is there whole or not at all
     return manifest
@@ -286,6 +303,19 @@ def verify_cache(directory) -> dict:
             "shards": len(index["shards"]), "bytes": nbytes, "bytes_per_sample": round(nbytes / max(spec.size, 1))}
 
 
+class _Compressed:
+    """One shard's per-sample zlib blobs of a key, indexed like the stacked array they replace."""
+
+    def __init__(self, shard_dir: Path, key: str, layout: dict):
+        self.blob = np.load(shard_dir / f"{key}.offsets.npy"), np.memmap(shard_dir / f"{key}.zlib", np.uint8, "r")
+        self.dtype, self.shape = np.dtype(layout["dtype"]), tuple(layout["shape"])
+
+    def __getitem__(self, j: int) -> np.ndarray:
+        offsets, data = self.blob
+        raw = bytearray(zlib.decompress(data[offsets[j]:offsets[j + 1]].tobytes()))
+        return np.frombuffer(raw, self.dtype).reshape(self.shape)
+
+
 class CachedDataset(Dataset):
     """Samples read from a cache directory; refuses a cache built for another configuration."""
 
@@ -325,9 +355,13 @@ class CachedDataset(Dataset):
             entry = self.shards[s]
             verify_shard(self.directory, entry, self.spec)
             shard_dir = self.directory / "shards" / entry["name"]
-            arrays = {name[:-4]: np.load(shard_dir / name, mmap_mode="r") for name in entry["files"]}
-            meta = json.loads((shard_dir / "manifest.json").read_text())["meta"]
-            self._open[s] = (arrays, meta)
+            manifest = json.loads((shard_dir / "manifest.json").read_text())
+            packed = manifest.get("compressed", {})
+            arrays = {name[:-4]: np.load(shard_dir / name, mmap_mode="r") for name in entry["files"]
+                      if name.endswith(".npy") and name[:-len(".offsets.npy")] not in packed}
+            for key, layout in packed.items():
+                arrays[key] = _Compressed(shard_dir, key, layout)
+            self._open[s] = (arrays, manifest["meta"])
         return self._open[s]
 
     def __getitem__(self, index: int) -> dict:

@@ -133,6 +133,10 @@ class PlannerModule(L.LightningModule):
         if self.lr_schedule == "constant" and self.warmup_steps == 0 and self.warmup_epochs == 0:
             return optimizer
         estimate = self.trainer.estimated_stepping_batches
+        # that sets the training loader up now, before a resumed fit restores its loop state, and the fit loop
+        # then never loads the loader's position: a mid-epoch resume would start the epoch's order again. Dropped,
+        # the loader is set up again after the restore (tests/test_leaderboard.py, the interrupted run).
+        self.trainer.fit_loop._combined_loader = None
         if not math.isfinite(estimate):  # max_epochs=-1 and no max_steps: only a step-based warm-up is defined
             if self.lr_schedule == "cosine" or self.warmup_epochs or self.schedule_epochs is not None:
                 raise ValueError(f"lr_schedule={self.lr_schedule!r}, warmup_epochs={self.warmup_epochs}, "
