@@ -19,6 +19,7 @@ other a paired bootstrap of the per-scene PDMS difference (the same scenes for b
 from __future__ import annotations
 
 import csv
+import datetime
 import hashlib
 import json
 import os
@@ -481,7 +482,10 @@ def run_entry(plan: Plan, entry: Entry, seed: int) -> dict:
                   "commit": attempt["commit"], "started": attempt["started"], "attempts": []}
     else:  # an interrupted run goes on from its last step checkpoint (fit_and_test)
         record = earlier
-        record.setdefault("attempts", [])
+        if not record.get("attempts"):  # begun by a version that kept no attempts: its start is the record's
+            started = datetime.datetime.strptime(record["started"], "%Y-%m-%dT%H:%M:%S%z").timestamp()
+            record["attempts"] = [{"commit": record.get("commit"), "started": record["started"],
+                                   "machine": record.get("machine"), "started_epoch": started}]
         for previous in record["attempts"]:
             previous.setdefault("wall_s", round(last_activity(directory) - previous["started_epoch"], 1))
         for key in ("status", "reason", "log", "interrupted", "wall_s"):

@@ -626,6 +626,10 @@ def test_an_interrupted_run_resumes_from_its_last_step_and_scores_as_an_uninterr
 
     stopped_at = checkpoint_step(folder / "fit" / "version_0" / "checkpoints" / "resume.ckpt")
     assert 12 <= stopped_at < 24
+    # as a run begun by a version that kept no attempts left it: its first attempt starts at the record's start
+    spec = json.loads((folder / "run_spec.json").read_text())
+    del spec["record"]["attempts"]
+    (folder / "run_spec.json").write_text(json.dumps(spec))
 
     [record] = run(load_plan(str(protocol_plan / "stopped.yaml")), echo=lambda *_: None)
     assert record["status"] == "done" and record["resumed"] is True, record.get("reason")
