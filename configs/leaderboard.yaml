@@ -1,11 +1,11 @@
 # mapworld leaderboard --config configs/leaderboard.yaml [--quick]
-# Every entry x seed is trained on benchmark protocol 2 (configs/protocols/curated.yaml: the same 10 000
-# training samples, warm-up + cosine, 5 validations on 512 val_curated scenes; each zoo config's own model,
-# batch and lr) and tested on test_curated with the same metric suite; finished runs are kept (an
-# interrupted leaderboard resumes). docs/leaderboard.md.
+# Every entry x seed is trained on benchmark protocol 3 (configs/protocols/curated_train.yaml: the same 10 000
+# training samples, two epochs over 5 000 train_curated scenes, warm-up + cosine, 6 validations on 512
+# val_curated scenes; each zoo config's own model and batch, the protocol's lr) and tested on test_curated with
+# the same metric suite; finished runs are kept (an interrupted leaderboard resumes). docs/leaderboard.md.
 results: results/leaderboard
 split: test_curated
-protocol: configs/protocols/curated.yaml
+protocol: configs/protocols/curated_train.yaml
 seeds: [0, 1]
 reference: map_world  # the entry every other one is compared with, scene by scene (paired bootstrap)
 also_test: [test]     # the same checkpoints on the uncurated test split: how much curation changes the gaps

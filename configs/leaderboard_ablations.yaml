@@ -3,7 +3,7 @@
 # configs/ablations/ on zoo/map_world.yaml, trained and tested like the main leaderboard (docs/leaderboard.md).
 results: results/ablations
 split: test_curated
-protocol: configs/protocols/curated.yaml  # benchmark protocol 2, as the main leaderboard
+protocol: configs/protocols/curated_train.yaml  # benchmark protocol 3, as the main leaderboard
 seeds: [0, 1]
 reference: map_world
 overlays: []

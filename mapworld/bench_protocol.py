@@ -11,7 +11,7 @@ from caches, as the runs read theirs):
   and ``test_score_ms`` (PDMS, EPDMS with PDM-Closed, open loop, multi-modal);
 - ``startup_s``: building the command's model and data (once per command).
 
-A run's projected seconds are then ``startup x commands + train_samples / train rate + evaluations x
+A run's projected seconds are then ``startup x commands + epochs x train_samples / train rate + evaluations x
 val_scenes x (load + plan + val score) + tests x test scenes x (load + plan + earlier + test score)``, with
 ``tests`` the best and last checkpoints and every ``also_test`` split (an upper bound: the last one is not
 tested again where it is the best). The caches of a data configuration are built once for every entry
@@ -107,7 +107,7 @@ def projected_seconds(cost: dict, protocol, tested_scenes: int, commands: int, t
     parts = {"startup": cost["startup_s"] * commands,
              "test": tested_scenes * (scored + cost["earlier_ms"] + cost["test_score_ms"]) / 1000}
     if trainable:
-        parts["train"] = protocol.train_samples / cost["train_samples_per_s"]
+        parts["train"] = protocol.samples_seen / cost["train_samples_per_s"]
         parts["validation"] = protocol.evaluations * protocol.val_scenes * (scored + cost["val_score_ms"]) / 1000
     return {k: round(v, 1) for k, v in parts.items()}
 

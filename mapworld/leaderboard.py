@@ -200,13 +200,21 @@ def files_hash_at(commit: str, paths: list[str]) -> str:
 def made_with_committed_configs(record: dict) -> bool:
     """Whether a run's ``config_hash`` is that of its configs at its commit: what an archived run of an
     earlier protocol is checked against. A run may have used uncommitted edits of its configs (its commit
-    then reads ``<commit>-dirty``, or not where the record predates that mark); those are the configs of
-    the next commit that changed them, where the edit landed."""
+    then reads ``<commit>-dirty``, or not where the record predates that mark) or files its leaderboard
+    generated (the protocol layer, committed with the results); those are the configs of the next commit
+    that changed them, where the edit or the results landed."""
     files = record["configs"] + ([record["given_ckpt"]] if record.get("given_ckpt") else [])
     base = record["commit"].removesuffix("-dirty")
     later = subprocess.run(["git", "log", "--format=%H", f"{base}..HEAD", "--", *files], capture_output=True,
                            text=True, check=True).stdout.split()
-    return any(files_hash_at(c, files) == record["config_hash"] for c in [base] + later[-1:])
+
+    def hash_at(commit: str) -> str | None:
+        try:
+            return files_hash_at(commit, files)
+        except subprocess.CalledProcessError:  # a file not committed yet: a generated layer added with the results
+            return None
+
+    return any(hash_at(c) == record["config_hash"] for c in [base] + later[-1:])
 
 
 def _content(data: bytes, name: str) -> bytes:
@@ -548,6 +556,17 @@ def interrupted_run(directory: Path, digest: str) -> dict | None:
     return record
 
 
+def keep_attempt_metrics(version: Path) -> Path | None:
+    """Move an interrupted attempt's ``metrics.csv`` to ``metrics_attempt_<n>.csv`` before the fit resumes in
+    the same folder (Lightning's CSVLogger deletes the file it finds there); the path it went to."""
+    metrics = version / "metrics.csv"
+    if not metrics.is_file():
+        return None
+    kept = version / f"metrics_attempt_{len(list(version.glob('metrics_attempt_*.csv'))) + 1}.csv"
+    metrics.rename(kept)
+    return kept
+
+
 def fit_and_test(spec_file: str, main) -> None:
     """The body of :func:`run_entry`, in the run's process: the prepare commands, ``fit`` (unless the entry
     gives a checkpoint or trains nothing), ``test`` of the best checkpoint, each a ``mapworld`` command
@@ -586,6 +605,8 @@ def fit_and_test(spec_file: str, main) -> None:
         elif not ckpt and trains(layers):  # a reference planner is tested directly: no fit that only says so
             saved = directory / "fit" / "version_0" / "checkpoints"
             go_on = resume and find_resumable(directory, "fit") is not None  # from the last step checkpoint
+            if go_on:
+                keep_attempt_metrics(saved.parent)
             t_fit = time.perf_counter()
             out = _mapworld(main, ["fit", *config_args, *common, "--trainer.logger.init_args.name=fit"]
                             + (["--ckpt_path=last"] if go_on else []), directory / "fit.log", "fit", append=go_on)

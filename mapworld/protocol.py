@@ -7,9 +7,9 @@ validation points, the warm-up and cosine schedule of a learned model, the featu
 numbers of a protocol live in one file and an entry cannot override them. :func:`check_data` refuses
 a data module whose splits, profile or caches are not the protocol's before anything trains.
 
-The budget is in training samples: one epoch over a train split of ``train_samples`` scenes for every
-learned entry, whatever its batch, so entries see the same data the same number of times. Warm-up is a
-fraction of that epoch (linear, then cosine to 0: ``PlannerModule``'s ``warmup_epochs`` and
+The budget is in training samples: ``epochs`` passes over a train split of ``train_samples`` scenes for
+every learned entry, whatever its batch, so entries see the same data the same number of times. Warm-up
+is a fraction of those steps (linear, then cosine to 0: ``PlannerModule``'s ``warmup_epochs`` and
 ``lr_schedule``). Validation runs ``evaluations`` times, evenly spaced, on the first ``val_scenes``
 scenes of the validation split.
 """
@@ -28,7 +28,7 @@ from .data.cache import nest_dotted
 CACHEABLE = ("train",)
 
 
-LATER_FIELDS = {"lr": ()}  # field -> its default: fields added after the first protocol-2 runs (see identity)
+LATER_FIELDS = {"lr": (), "epochs": 1}  # field -> its default: fields added after the first protocol-2 runs (see identity)
 
 
 class ProtocolError(ValueError):
@@ -51,6 +51,12 @@ class Protocol:
     cache: tuple[str, ...] = CACHEABLE  # stages read from a feature cache built once per data configuration
     cache_root: str = "results/cache"
     lr: tuple[tuple[str, float], ...] = ()  # (model class name, lr) of every family the lr sweep has chosen
+    epochs: int = 1  # passes over the train_samples scenes
+
+    @property
+    def samples_seen(self) -> int:
+        """Training samples every learned entry sees: ``epochs`` x ``train_samples``."""
+        return self.epochs * self.train_samples
 
     def lr_of(self, model_class: str | None) -> float | None:
         """The protocol's lr for a model class (``mapworld.models.transfuser.TransFuser`` or its name)."""
@@ -95,12 +101,15 @@ def load_protocol(path: str | Path) -> Protocol:
         if getattr(protocol, field) not in SPLITS:
             raise ProtocolError(f"{path}: {field}={getattr(protocol, field)!r} is not a split of the embedded "
                                 f"world ({', '.join(SPLITS)})")
-    for field in ("train_samples", "val_scenes", "evaluations", "test_scenes"):
+    for field in ("train_samples", "val_scenes", "evaluations", "test_scenes", "epochs"):
         value = getattr(protocol, field)
         if field == "test_scenes" and value is None:
             continue
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise ProtocolError(f"{path}: {field}={value!r}: expected an integer >= 1")
+    if protocol.evaluations % protocol.epochs:
+        raise ProtocolError(f"{path}: evaluations={protocol.evaluations} is not a multiple of epochs="
+                            f"{protocol.epochs}: validations are evenly spaced within each epoch")
     if not 0 <= protocol.warmup_fraction < 1:
         raise ProtocolError(f"{path}: warmup_fraction={protocol.warmup_fraction!r}: expected a number in [0, 1)")
     if protocol.test_split == protocol.val_split and protocol.test_scenes not in (None, protocol.val_scenes):
@@ -131,7 +140,7 @@ def _size_keys(protocol: Protocol) -> dict:
 def overlay(protocol: Protocol, trainable: bool, settings: dict | None = None, caches: dict | None = None,
             model_class: str | None = None) -> dict:
     """The config layer that puts an entry on ``protocol``: the data splits, sizes and profile, the
-    budget (one epoch, every batch) and validation points, and for a learned model the warm-up,
+    budget (``epochs`` passes, every batch) and validation points, and for a learned model the warm-up,
     schedule and the protocol's lr of its ``model_class`` (where it has one); ``settings`` (dotted keys: an lr of a sweep) and ``caches`` (split -> cache folder: the
     source's whole mapping, which replaces the entry's) on top."""
     init = {"profile": protocol.profile, "world": _size_keys(protocol)}
@@ -142,12 +151,14 @@ def overlay(protocol: Protocol, trainable: bool, settings: dict | None = None, c
                  "init_args": {"train_split": protocol.train_split, "val_split": protocol.val_split,
                                "test_split": protocol.test_split,
                                "source": {"class_path": "mapworld.data.datamodule.WorldSource", "init_args": init}}},
-        "trainer": {"max_epochs": 1, "max_steps": -1, "limit_train_batches": None, "limit_val_batches": None,
-                    "val_check_interval": 1.0 / protocol.evaluations, "check_val_every_n_epoch": 1},
+        "trainer": {"max_epochs": protocol.epochs, "max_steps": -1, "limit_train_batches": None,
+                    "limit_val_batches": None, "val_check_interval": protocol.epochs / protocol.evaluations,
+                    "check_val_every_n_epoch": 1},
     }
     if trainable:
         layer["model"] = {"init_args": {"lr_schedule": protocol.lr_schedule, "warmup_steps": 0,
-                                        "warmup_epochs": protocol.warmup_fraction, "schedule_epochs": None}}
+                                        "warmup_epochs": protocol.warmup_fraction * protocol.epochs,
+                                        "schedule_epochs": None}}
         if protocol.lr_of(model_class) is not None:
             layer["model"]["init_args"]["lr"] = protocol.lr_of(model_class)
     return _merge(layer, nest_dotted(settings or {}))

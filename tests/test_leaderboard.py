@@ -164,21 +164,23 @@ def test_shipped_leaderboards_list_every_zoo_entry_and_paper_ablation(monkeypatc
     monkeypatch.chdir(ROOT)
     main = load_plan("configs/leaderboard.yaml", results=str(tmp_path / "main"))
     assert {e.configs[0] for e in main.entries} == {f"zoo/{p.name}" for p in (ROOT / "zoo").glob("*.yaml")}
-    # every entry, with or without a data section, on protocol 2: the same scenes, the same budget
+    # every entry, with or without a data section, on protocol 3: the same scenes, the same budget
     write_generated_layers(main)
     assert len({identity_of_tested_split(main, e) for e in main.entries}) == 1
-    assert main.split == "test_curated" and main.protocol.name == "curated"
+    assert main.split == "test_curated" and main.protocol.name == "curated-train"
     check_protocol(main)
     for entry in main.entries:
         layer = yaml.safe_load(main.generated_layer(entry).read_text())
-        assert layer["data"]["init_args"]["source"]["init_args"]["world"]["train_size"] == 10000
-        assert layer["trainer"]["limit_train_batches"] is None and layer["trainer"]["val_check_interval"] == 0.2
+        assert layer["data"]["init_args"]["train_split"] == "train_curated"
+        assert layer["data"]["init_args"]["source"]["init_args"]["world"]["train_curated_size"] == 5000
+        assert (layer["trainer"]["max_epochs"], layer["trainer"]["limit_train_batches"]) == (2, None)
+        assert layer["trainer"]["val_check_interval"] == pytest.approx(1 / 3)  # 6 validations over 2 epochs
         learned = entry.name not in ("human", "constant_velocity", "pdm_closed")
         assert ("model" in layer) == learned, entry.name
         if learned:  # one cache per data configuration: the sensor planners share theirs
-            assert set(layer["data"]["init_args"]["source"]["init_args"]["cache"]) == {"train"}
+            assert set(layer["data"]["init_args"]["source"]["init_args"]["cache"]) == {"train_curated"}
     cache = {e.name: yaml.safe_load(main.generated_layer(e).read_text())["data"]["init_args"]["source"]["init_args"]
-             .get("cache", {}).get("train") for e in main.entries}
+             .get("cache", {}).get("train_curated") for e in main.entries}
     assert cache["transfuser"] == cache["map_world"] != cache["ego_mlp"] != cache["law"]  # LAW reads future frames
     assert main.seeds == (0, 1) and main.reference == "map_world" and not main.quick
     assert {e.name for e in main.entries if e.seeds == (0, 1, 2)} == {"map_world", "map_only", "transfuser",
@@ -520,6 +522,8 @@ def test_bad_protocols_are_refused_naming_the_field(tmp_path):
         (lambda p: p.update(cache=["val"]), "cache: 'val' is not one of"),
         (lambda p: p.update(lr={"TransFuser": -1}), "lr must map model class names to positive learning rates"),
         (lambda p: p.update(test_split="val_curated", test_scenes=100), "test_scenes=100 on the validation split"),
+        (lambda p: p.update(epochs=0), "epochs=0: expected an integer >= 1"),
+        (lambda p: p.update(epochs=2, evaluations=5), "evaluations=5 is not a multiple of epochs=2"),
     ):
         bad = dict(good)
         change(bad)
@@ -529,7 +533,7 @@ def test_bad_protocols_are_refused_naming_the_field(tmp_path):
 
 
 def test_the_protocol_gpu_recipe_resolves_on_the_protocol(monkeypatch, tmp_path):
-    """configs/recipes/protocol_gpu.yaml on a protocol-2 entry keeps the protocol's budget, batch, lr and
+    """configs/recipes/protocol_gpu.yaml on a protocol entry keeps the protocol's budget, batch, lr and
     schedule (here on the CPU: accelerator auto); it is part of the run's config hash."""
     import dataclasses
 
@@ -546,11 +550,11 @@ def test_the_protocol_gpu_recipe_resolves_on_the_protocol(monkeypatch, tmp_path)
     cli = lightning_cli([a for c in gpu.layers(entry) for a in ("--config", c)], run=False)
     zoo_lr = yaml.safe_load((ROOT / "zoo" / "transfuser.yaml").read_text())["model"]["init_args"]["lr"]
     lr = gpu.protocol.lr_of("TransFuser") or zoo_lr  # the protocol's pick where the sweep has made one
-    assert (cli.model.lr, cli.model.warmup_epochs, cli.model.lr_schedule) == (lr, 0.03, "cosine")
+    assert (cli.model.lr, cli.model.warmup_epochs, cli.model.lr_schedule) == (lr, pytest.approx(0.06), "cosine")
     data = cli.datamodule
-    assert (data.batch_size, data.num_workers, data.source.world.train_size, data.splits["test"]) == (
-        8, 8, 10000, "test_curated")
-    assert cli.trainer.max_epochs == 1 and cli.trainer.val_check_interval == 0.2
+    assert (data.batch_size, data.num_workers, data.source.world.train_curated_size, data.splits["test"]) == (
+        8, 8, 5000, "test_curated")
+    assert cli.trainer.max_epochs == 2 and cli.trainer.val_check_interval == pytest.approx(1 / 3)
     assert cli.trainer.precision == "32-true" and cli.trainer.limit_train_batches == 1.0
 
 
@@ -561,10 +565,27 @@ def test_a_protocols_identity_follows_its_values(tmp_path):
 
     spec = yaml.safe_load((ROOT / "configs" / "protocols" / "lr_sweep.yaml").read_text())
     identities = []
-    for change in ({}, {"lr": {}}, {"evaluations": 3}, {"lr": {"TransFuser": 1e-4}}):
+    for change in ({}, {"lr": {}}, {"epochs": 1}, {"evaluations": 3}, {"lr": {"TransFuser": 1e-4}},
+                   {"epochs": 2, "evaluations": 2}):
         (tmp_path / "p.yaml").write_text(yaml.safe_dump({**spec, **change}))
         identities.append(load_protocol(tmp_path / "p.yaml").identity())
-    assert identities[0] == identities[1] and len(set(identities)) == 3
+    assert identities[0] == identities[1] == identities[2] and len(set(identities)) == 4
+
+
+def test_a_protocol_of_several_epochs_spreads_its_validations_and_warm_up_over_them(tmp_path):
+    """epochs passes over train_samples scenes: the trainer's epochs, validations evenly spaced within each
+    epoch, and the warm-up a fraction of all the run's steps."""
+    from mapworld.protocol import load_protocol, overlay
+
+    spec = yaml.safe_load((ROOT / "configs" / "protocols" / "curated.yaml").read_text())
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump({**spec, "epochs": 2, "evaluations": 6, "warmup_fraction": 0.03}))
+    protocol = load_protocol(tmp_path / "p.yaml")
+    layer = overlay(protocol, trainable=True)
+    assert (layer["trainer"]["max_epochs"], layer["trainer"]["val_check_interval"]) == (2, pytest.approx(1 / 3))
+    assert layer["model"]["init_args"]["warmup_epochs"] == pytest.approx(0.06)
+    assert protocol.samples_seen == 2 * spec["train_samples"]
+    assert layer["data"]["init_args"]["source"]["init_args"]["world"] == {
+        f"{spec['train_split']}_size": spec["train_samples"], f"{spec['val_split']}_size": spec["val_scenes"]}
 
 
 @pytest.mark.slow
@@ -603,7 +624,8 @@ def test_an_interrupted_run_resumes_from_its_last_step_and_scores_as_an_uninterr
     config = yaml.safe_load((protocol_plan / "leaderboard.yaml").read_text())
     protocol = yaml.safe_load((protocol_plan / "protocol.yaml").read_text())
     (protocol_plan / "protocol.yaml").write_text(yaml.safe_dump({**protocol, "train_samples": 96}))
-    (protocol_plan / "every_step.yaml").write_text("save_every_n_steps: 1\n")  # a step checkpoint after each step
+    (protocol_plan / "every_step.yaml").write_text(  # a step checkpoint and a training-log flush after each step
+        "save_every_n_steps: 1\ntrainer:\n  log_every_n_steps: 1\n  logger:\n    init_args:\n      flush_logs_every_n_steps: 1\n")
     ego = {**config["entries"][0], "prepare": [], "config": ["zoo/ego_mlp.yaml", str(protocol_plan / "every_step.yaml")]}
     for name in ("stopped", "straight"):
         (protocol_plan / f"{name}.yaml").write_text(yaml.safe_dump(
@@ -626,6 +648,8 @@ def test_an_interrupted_run_resumes_from_its_last_step_and_scores_as_an_uninterr
 
     stopped_at = checkpoint_step(folder / "fit" / "version_0" / "checkpoints" / "resume.ckpt")
     assert 12 <= stopped_at < 24
+    first_log = (folder / "fit" / "version_0" / "metrics.csv").read_text()
+    assert "train/loss" in first_log.splitlines()[0] and len(first_log.splitlines()) > 12
     # as a run begun by a version that kept no attempts left it: its first attempt starts at the record's start
     spec = json.loads((folder / "run_spec.json").read_text())
     del spec["record"]["attempts"]
@@ -637,5 +661,9 @@ def test_an_interrupted_run_resumes_from_its_last_step_and_scores_as_an_uninterr
         sum(a["wall_s"] for a in record["attempts"]), abs=0.2) and record["attempts"][0]["wall_s"] > 0
     assert [p["step"] for p in record["val_curve"]] == [p["step"] for p in straight["val_curve"]] == [12, 24]
     assert "Restoring states from the checkpoint" in (folder / "fit.log").read_text()
+    # the first attempt's training log is kept beside the resumed attempt's (Lightning deletes metrics.csv)
+    assert (folder / "fit" / "version_0" / "metrics_attempt_1.csv").read_text() == first_log
+    resumed_steps = {int(r["step"]) for r in csv.DictReader(open(folder / "fit" / "version_0" / "metrics.csv"))}
+    assert min(resumed_steps) >= stopped_at - 1 and max(resumed_steps) >= 23
     assert pathlib.Path(record["per_scene"]).read_text() == pathlib.Path(straight["per_scene"]).read_text()
     assert pathlib.Path(record["last"]["per_scene"]).read_text() == pathlib.Path(straight["last"]["per_scene"]).read_text()

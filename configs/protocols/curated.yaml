@@ -1,5 +1,5 @@
-# Benchmark protocol 2, "curated" (docs/leaderboard.md, "The protocol"): what configs/leaderboard.yaml
-# and configs/leaderboard_ablations.yaml put on every entry, last, through mapworld/protocol.py.
+# Benchmark protocol 2, "curated" (docs/leaderboard.md, "Earlier protocols"), kept for the records that name it
+# (results/protocol_2/): the splits of protocol 3 (curated_train.yaml) but an uncurated train split.
 name: curated
 train_split: train          # uncurated: a curated train scene costs about 9 drawn candidates (docs/world.md)
 val_split: val_curated

@@ -1,4 +1,4 @@
-# Benchmark protocol 2 (configs/protocols/curated.yaml) on one GPU: the same budget, batch, lr, warm-up and
+# Benchmark protocol 3 (configs/protocols/curated_train.yaml) on one GPU: the same budget, batch, lr, warm-up and
 # validations as on the CPU, so a GPU run is the same experiment, faster. Full precision, so its numbers
 # compare with the CPU leaderboard's (paper_gpu.yaml is the papers' own recipe instead: 100 epochs, 16-mixed).
 #   mapworld leaderboard --config configs/leaderboard.yaml --overlay configs/recipes/protocol_gpu.yaml \

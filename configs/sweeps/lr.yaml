@@ -1,10 +1,10 @@
 # mapworld leaderboard --config configs/sweeps/lr.yaml [--only ENTRY ...]
-# Protocol 2's learning rate per family (docs/leaderboard.md, "Learning rates"): three points per family on a
+# Protocol 3's learning rate per family (docs/leaderboard.md, "Learning rates"): three points per family on a
 # quarter of the budget (configs/protocols/lr_sweep.yaml), chosen on the validation subset, never on test.
 # The grid is anchored at the paper's lr scaled to our batch by the square-root rule for Adam-type optimisers
 # (lr x sqrt(batch / paper batch); Malladi et al. 2022, "On the SDEs and scaling rules for adaptive gradient
 # algorithms"): anchor x 1, 3 and 10, since a budget of 10 000 samples is about 1/1000 of a paper's 100 epochs.
-# A family's pick goes into the protocol's lr (configs/protocols/curated.yaml, by model class; the zoo configs keep
+# A family's pick goes into the protocol's lr (configs/protocols/curated_train.yaml, by model class; the zoo configs keep
 # their demo lr); LTF follows TransFuser, DiffusionDrive-extra DiffusionDrive and MAP-only MAP-World (the same
 # optimiser on the same backbone).
 results: results/lr_sweep

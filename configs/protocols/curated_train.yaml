@@ -1,0 +1,23 @@
+# Benchmark protocol 3, "curated-train" (docs/leaderboard.md, "The protocol"): what configs/leaderboard.yaml
+# and configs/leaderboard_ablations.yaml put on every entry, last, through mapworld/protocol.py. Protocol 2
+# (curated.yaml) trained on the uncurated train split; its runs are archived in results/protocol_2/.
+name: curated-train
+train_split: train_curated  # NAVSIM filters navtrain as it filters navtest; scenes from the shipped manifest
+val_split: val_curated
+test_split: test_curated
+profile: default            # 8 x 8 BEV tokens, a 32 x 32 planning BEV
+train_samples: 5000         # the first 5 000 train_curated scenes ...
+epochs: 2                   # ... twice: 10 000 training samples for every learned entry and batch
+val_scenes: 512             # the fixed validation subset: the first 512 val_curated scenes
+evaluations: 6              # validations per run, 3 per epoch; the best and the last checkpoints are tested
+warmup_fraction: 0.03       # linear warm-up over 3 % of the steps (3 of 100 epochs: DiffusionDrive, WoTE, MAP-World) ...
+lr_schedule: cosine         # ... then cosine to 0 at the end of the budget
+cache: [train]              # training reads a feature cache built once per data configuration
+cache_root: results/cache
+# The lr of each family (docs/leaderboard.md, "Learning rates"): the picks of protocol 2's sweep on val_curated
+# (results/protocol_2/lr_sweep), kept: the sweep chose on the same validation scenes and budget; a learned
+# entry whose class is not listed is refused until its family is swept (configs/sweeps/lr.yaml).
+lr:
+  EgoStatusMLP: 3.0e-4      # protocol 2's sweep: 1e-4 0.582, 3e-4 0.599, 1e-3 0.411 (val PDMS, 512 val_curated scenes)
+  TransFuser: 1.1e-4        # protocol 2's sweep: 3.5e-5 0.600, 1.1e-4 0.733, 3.5e-4 0.569
+  LatentTransFuser: 1.1e-4  # TransFuser's (the same backbone and optimiser)
