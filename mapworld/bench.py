@@ -358,6 +358,85 @@ def _mean(values) -> float | None:
     return round(statistics.fmean(present), 4) if present else None
 
 
+def _trained_model_and_loader(configs: list[str], ckpt: str, split: str):
+    """The model of ``configs`` with the weights of ``ckpt``, in eval mode, its data module and the loader
+    of its ``split`` stage (``test`` or ``val``)."""
+    from .lightning_cli import lightning_cli
+
+    cli = lightning_cli([a for c in configs for a in ("--config", c)], run=False)
+    model, data = cli.model, cli.datamodule
+    model.load_state_dict(torch.load(ckpt, map_location="cpu", weights_only=False)["state_dict"])
+    model.eval()
+    return model, data, data.test_dataloader() if split == "test" else data.val_dataloader()
+
+
+def perception_probe(model, batches, match_m: float = 2.0) -> dict:
+    """What a TransFuser-style perception has learned, on ``batches``: the IoU of its BEV semantic map with
+    ``targets.bev_semantic`` for each of NAVSIM's 7 classes; the vehicles it detects (a predicted box with a
+    positive validity logit whose centre is within ``match_m`` of a labelled vehicle: recall over
+    ``targets.agent_labels``, precision over the predicted boxes); and how far its plan moves (mean L2 over
+    the 8 poses, m) when the camera, the LiDAR or both are blanked, beside its distance to the expert's.
+
+    The auxiliary heads run in eval mode here (``plan`` skips them at inference)."""
+    from .core.raster import BEV_CLASSES
+
+    needed = ("backbone", "bev_semantic_head", "agent_head", "perceive", "sensor_inputs", "blank_sensors")
+    missing = [a for a in needed if not hasattr(model, a)]
+    if missing:
+        raise ValueError(f"bench perception: {type(model).__name__} has no TransFuser perception "
+                         f"({', '.join(missing)} missing); it probes TransFuser, LTF and the planners built on them")
+    inter, union = np.zeros(len(BEV_CLASSES)), np.zeros(len(BEV_CLASSES))
+    found = labelled = hits = predicted = 0
+    shifts = {"camera": [], "lidar": [], "camera_lidar": []}
+    to_expert, scenes = [], 0
+    blanked = model.blank_sensors
+    with torch.no_grad():
+        for batch in batches:
+            model.blank_sensors = ()
+            bev_map, _ = model.backbone(*model.sensor_inputs(batch), top_down=True)
+            pred, target = model.bev_semantic_head(bev_map).argmax(1), batch["targets"]["bev_semantic"]
+            for c in range(len(BEV_CLASSES)):
+                inter[c] += ((pred == c) & (target == c)).sum().item()
+                union[c] += ((pred == c) | (target == c)).sum().item()
+            boxes, logits = model.agent_head(model.perceive(batch).agent_queries)
+            for i in range(len(boxes)):
+                mine = boxes[i][logits[i].reshape(-1) > 0][:, :2]
+                truth = batch["targets"]["agent_states"][i][batch["targets"]["agent_labels"][i].bool()][:, :2].float()
+                labelled, predicted = labelled + len(truth), predicted + len(mine)
+                if len(mine) and len(truth):
+                    d = torch.cdist(truth, mine)
+                    found += int((d.min(1).values < match_m).sum())
+                    hits += int((d.min(0).values < match_m).sum())
+            full = model.plan(batch)["trajectory"][..., :2]
+            expert = batch["targets"]["trajectory"][..., :2].float()
+            to_expert += (full - expert).norm(dim=-1).mean(-1).tolist()
+            for name in shifts:
+                model.blank_sensors = tuple(name.split("_"))
+                shifts[name] += (model.plan(batch)["trajectory"][..., :2] - full).norm(dim=-1).mean(-1).tolist()
+            scenes += len(full)
+    model.blank_sensors = blanked
+    return {"scenes": scenes,
+            "bev_iou": {c: (round(float(inter[i] / union[i]), 4) if union[i] else None) for i, c in enumerate(BEV_CLASSES)},
+            "vehicles": {"labelled": labelled, "predicted": predicted, "match_m": match_m,
+                         "recall": round(found / labelled, 4) if labelled else None,
+                         "precision": round(hits / predicted, 4) if predicted else None},
+            "plan_to_expert_m": _mean(to_expert),
+            "plan_shift_m": {f"blank_{k}": _mean(v) for k, v in shifts.items()}}
+
+
+def bench_perception(configs: list[str], ckpt: str, split: str = "val", n: int | None = None) -> dict:
+    """:func:`perception_probe` of a trained TransFuser-style checkpoint on the first ``n`` scenes of a split."""
+    model, data, loader = _trained_model_and_loader(configs, ckpt, split)
+    batches, seen = [], 0
+    for batch in loader:
+        batches.append(batch)
+        seen += len(batch["meta"]["token"])
+        if n is not None and seen >= n:
+            break
+    return {"benchmark": "perception", "configs": configs, "ckpt": ckpt, "split": split,
+            "split_name": data.splits[split], **perception_probe(model, batches)}
+
+
 def bench_sensor_ablation(configs: list[str], ckpt: str, split: str = "test", n: int | None = None,
                           variants: tuple[tuple[str, ...], ...] = ((), ("camera",), ("lidar",))) -> dict:
     """PDMS of one trained sensor planner with each input blanked in turn, on the whole split and on
@@ -367,16 +446,10 @@ def bench_sensor_ablation(configs: list[str], ckpt: str, split: str = "test", n:
     The data is generated and PDM-Closed run once per batch; every variant plans and is scored on
     the same batches.
     """
-    from .lightning_cli import lightning_cli
     from .metrics.pdm_closed import pdm_closed
     from .metrics.scorer import DrivingScore
 
-    cli = lightning_cli([a for c in configs for a in ("--config", c)], run=False)
-    model, data = cli.model, cli.datamodule
-    state = torch.load(ckpt, map_location="cpu", weights_only=False)["state_dict"]
-    model.load_state_dict(state)
-    model.eval()
-    loader = data.test_dataloader() if split == "test" else data.val_dataloader()
+    model, data, loader = _trained_model_and_loader(configs, ckpt, split)
     scores = {v: DrivingScore() for v in variants}
     with_agents: dict[str, bool] = {}
     seen = 0

@@ -93,7 +93,7 @@ class SafeStop(L.Callback):
         if trainer.is_global_zero:
             folder.mkdir(parents=True, exist_ok=True)
         tmp = folder / (RESUME_NAME + ".tmp")
-        trainer.save_checkpoint(tmp)
+        trainer.save_checkpoint(tmp, weights_only=False)  # the whole state: a resume needs it
         if trainer.is_global_zero:
             os.replace(tmp, folder / RESUME_NAME)
         self.saved, self._saved_step = folder / RESUME_NAME, trainer.global_step

@@ -108,7 +108,8 @@ def test_curated_splits_are_deterministic_disjoint_and_identified(world):
     assert a["meta"]["token"] == b["meta"]["token"] and a["meta"]["split"] == "test_curated"
     np.testing.assert_array_equal(a["scene"]["expert_future"], b["scene"]["expert_future"])
     np.testing.assert_array_equal(a["targets"]["trajectory"], b["targets"]["trajectory"])
-    tokens = {s: {world.token(s, i) for i in range(4)} for s in ("val", "test", "val_curated", "test_curated")}
+    tokens = {s: {world.token(s, i) for i in range(4)}
+              for s in ("train", "val", "test", "train_curated", "val_curated", "test_curated")}
     names = list(tokens)
     for i, x in enumerate(names):
         for y in names[i + 1:]:
@@ -162,9 +163,10 @@ def test_a_manifest_gives_the_scenes_curation_gives_and_a_stale_one_is_ignored(t
 
 def test_the_shipped_manifests_are_the_default_worlds_curation():
     """The package's manifests (``mapworld data curate``) hold what the default world's curation keeps: at
-    least 1 000 validation slots (a validation subset of 500 fits) and the whole 2 000-scene test split."""
+    least 1 000 validation slots (a validation subset of 500 fits), the whole 2 000-scene test split and the
+    5 000 training scenes protocol 3 trains on."""
     computed = EmbeddedWorld(WorldConfig(), "tiny", curation_manifests=False)
-    for split, size in (("val_curated", 1000), ("test_curated", 2000)):
+    for split, size in (("val_curated", 1000), ("test_curated", 2000), ("train_curated", 5000)):
         rows = curation.manifest_entries(WorldConfig(), split)
         assert rows is not None and len(rows) >= size, split
         last = len(rows) - 1  # the manifest's newest slot, recomputed (the test above covers the mechanism)

@@ -197,6 +197,23 @@ def test_bench_sensors_scores_the_split_once_per_blanked_sensor(tmp_path):
         assert drop["scenes"] == 8
         assert drop["mean_difference"] == pytest.approx(result["full"]["all"]["pdms"] - result[variant]["all"]["pdms"], abs=2e-4)
         assert drop["ci95"][0] <= drop["mean_difference"] <= drop["ci95"][1]
+    # the perception probe of the same checkpoint: BEV IoU per class, vehicles found, the plan's shift
+    from mapworld.bench import bench_perception, perception_probe
+
+    probe = bench_perception(configs, str(ckpt), split="test", n=4)
+    assert probe["scenes"] == 4 and probe["split_name"] == "test"
+    assert set(probe["bev_iou"]) == {"background", "road", "walkways", "centerline", "static_objects", "vehicles",
+                                     "pedestrians"}
+    assert all(v is None or 0.0 <= v <= 1.0 for v in probe["bev_iou"].values()) and probe["bev_iou"]["road"] is not None
+    cars = probe["vehicles"]
+    assert cars["labelled"] > 0 and (cars["recall"] is None) == (cars["labelled"] == 0) and 0 <= cars["recall"] <= 1
+    shifts = probe["plan_shift_m"]
+    assert set(shifts) == {"blank_camera", "blank_lidar", "blank_camera_lidar"} and all(v >= 0 for v in shifts.values())
+    assert shifts["blank_camera_lidar"] > 0 and probe["plan_to_expert_m"] > 0  # the plan reads its sensors
+    from mapworld.models import create_model
+
+    with pytest.raises(ValueError, match="EgoStatusMLP has no TransFuser perception"):
+        perception_probe(create_model("ego_mlp"), [])
 
 
 def test_a_smaller_lidar_output_stride_gives_a_finer_bev_token_grid(tiny_batch):

@@ -15,6 +15,7 @@ def _bench(args: argparse.Namespace) -> None:
         bench_diffusion_noise,
         bench_fingerprint,
         bench_latency,
+        bench_perception,
         bench_schedule,
         bench_score,
         bench_sensor_ablation,
@@ -33,7 +34,8 @@ def _bench(args: argparse.Namespace) -> None:
         print_result(bench_protocol(args.plan, seeds=args.plan_seeds, steps=args.steps or 10, scenes=args.n or 32,
                                     only=args.only))
         return
-    if args.what not in ("sensors", "diffusion-noise", "confidence", "world-model-target", "fingerprint") and args.n is None:
+    if args.what not in ("sensors", "perception", "diffusion-noise", "confidence", "world-model-target",
+                         "fingerprint") and args.n is None:
         args.n = 200
     if args.what not in ("latency", "backbone") and args.runs is None:
         args.runs = 3
@@ -53,6 +55,10 @@ def _bench(args: argparse.Namespace) -> None:
         if not args.config or not args.ckpt:
             raise ValueError("bench sensors: --config zoo/<model>.yaml and --ckpt <checkpoint> are required")
         print_result(bench_sensor_ablation(args.config, args.ckpt, split=args.split, n=args.n))
+    elif args.what == "perception":
+        if not args.config or not args.ckpt:
+            raise ValueError("bench perception: --config zoo/<model>.yaml and --ckpt <checkpoint> are required")
+        print_result(bench_perception(args.config, args.ckpt, split=args.split, n=args.n))
     elif args.what == "schedule":
         if not args.config:
             raise ValueError("bench schedule: --config zoo/<model>.yaml is required")
@@ -108,12 +114,15 @@ def _bench(args: argparse.Namespace) -> None:
 
 def add_commands(sub) -> None:
     b = sub.add_parser("bench", help="benchmarks; the last line printed is JSON")
-    b.add_argument("what", choices=["data", "score", "train", "backbone", "schedule", "sensors", "latency", "diffusion-noise",
+    b.add_argument("what", choices=["data", "score", "train", "backbone", "schedule", "sensors", "perception", "latency",
+                                    "diffusion-noise",
                                     "navsim-roundtrip", "navsim-official", "confidence", "world-model-target",
                                     "fingerprint", "protocol"],
                    help="schedule: fit a zoo config on its default schedule (timed), then test its best checkpoint; "
                         "backbone: TransFuser's backbone step for LiDAR grid / output stride options (--options); "
                         "sensors: PDMS of a checkpoint with the camera or the LiDAR blanked; "
+                        "perception: a TransFuser-style checkpoint's BEV semantic IoU per class, vehicle recall / "
+                        "precision within 2 m, and how far its plan moves with each sensor blanked (--n scenes); "
                         "latency: inference ms per sample of registered models, ratios to the last one; "
                         "diffusion-noise: how much start noise a trained DiffusionDrive removes; "
                         "navsim-roundtrip: export world samples as NAVSIM data, read them back, compare; "
@@ -143,9 +152,9 @@ def add_commands(sub) -> None:
     b.add_argument("--out", default="outputs/schedule", help="schedule: where the runs are written")
     b.add_argument("--no-test", action="store_true", help="schedule: stop after fit (val metrics only)")
     b.add_argument("--train-seed", type=int, default=None, help="schedule: seed_everything for the run (default: the config's)")
-    b.add_argument("--ckpt", help="sensors, diffusion-noise, confidence, world-model-target: the checkpoint to evaluate "
+    b.add_argument("--ckpt", help="sensors, perception, diffusion-noise, confidence, world-model-target: the checkpoint to evaluate "
                    "(confidence, world-model-target: instead of training one)")
-    b.add_argument("--split", default="test", choices=["val", "test"], help="sensors: the split to evaluate")
+    b.add_argument("--split", default="test", choices=["val", "test"], help="sensors, perception: the data stage to evaluate")
     b.add_argument("--profile", default="default")
     b.add_argument("--n", type=int, default=None,
                    help="training samples (data) or val scenes (score) per run (default 200); sensors: scenes (default all); "
