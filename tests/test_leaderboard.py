@@ -186,7 +186,7 @@ def test_shipped_leaderboards_list_every_zoo_entry_and_paper_ablation(monkeypatc
     assert {e.name for e in main.entries if e.seeds == (0, 1, 2)} == {"map_world", "map_only", "transfuser",
                                                                        "diffusiondrive"}
     quick = load_plan("configs/leaderboard.yaml", quick=True)
-    assert quick.seeds == (0,) and quick.protocol.name == "curated-quick" and quick.protocol.train_samples == 320
+    assert quick.seeds == (0,) and quick.protocol.name == "curated-train-quick" and quick.protocol.train_samples == 320
     assert str(quick.results).endswith("_quick")
     sweep = load_plan("configs/sweeps/lr.yaml")
     assert sweep.split == sweep.protocol.val_split == "val_curated"  # the sweep never sees test

@@ -1,6 +1,6 @@
-# The --quick look at a protocol-2 leaderboard: its splits and profile on a tiny budget. Not a result.
-name: curated-quick
-train_split: train
+# The --quick look at a protocol-3 leaderboard: its splits and profile on a tiny budget. Not a result.
+name: curated-train-quick
+train_split: train_curated
 val_split: val_curated
 test_split: test_curated
 profile: default
