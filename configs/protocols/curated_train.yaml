@@ -14,9 +14,11 @@ warmup_fraction: 0.03       # linear warm-up over 3 % of the steps (3 of 100 epo
 lr_schedule: cosine         # ... then cosine to 0 at the end of the budget
 cache: [train]              # training reads a feature cache built once per data configuration
 cache_root: results/cache
-# The lr of each family (docs/leaderboard.md, "Learning rates"): the picks of protocol 2's sweep on val_curated
-# (results/protocol_2/lr_sweep), kept: the sweep chose on the same validation scenes and budget; a learned
-# entry whose class is not listed is refused until its family is swept (configs/sweeps/lr.yaml).
+# The lr of each family (docs/leaderboard.md, "Learning rates"): for now protocol 2's picks
+# (results/protocol_2/lr_sweep). Protocol 3's own sweep (results/lr_sweep) picked the top of the grid for both
+# families (ego MLP 1e-3: 0.636, TransFuser 3.5e-4: 0.692), so their points beyond the edge run before any
+# protocol-3 leaderboard run, and the picks replace these. A learned entry whose class is not listed is
+# refused until its family is swept (configs/sweeps/lr.yaml).
 lr:
   EgoStatusMLP: 3.0e-4      # protocol 2's sweep: 1e-4 0.582, 3e-4 0.599, 1e-3 0.411 (val PDMS, 512 val_curated scenes)
   TransFuser: 1.1e-4        # protocol 2's sweep: 3.5e-5 0.600, 1.1e-4 0.733, 3.5e-4 0.569
