@@ -42,7 +42,7 @@ class Protocol:
     val_split: str
     test_split: str
     profile: str
-    train_samples: int  # one epoch over a train split of this size, for every learned entry
+    train_samples: int  # the train split's size in scenes: every learned entry trains epochs passes over it
     val_scenes: int  # the fixed validation subset: the first val_scenes scenes of val_split
     evaluations: int  # validations per run, evenly spaced over the epoch
     warmup_fraction: float  # of the epoch's optimiser steps, linear warm-up
