@@ -193,9 +193,9 @@ def test_shipped_leaderboards_list_every_zoo_entry_and_paper_ablation(monkeypatc
     lrs = {}
     for entry in sweep.entries:
         lrs.setdefault(entry.configs[0], []).append(dict(entry.settings)["model.init_args.lr"])
-    # anchor x 1, 3, 10, and one point beyond the edge (x 30) where a pick was at the edge
-    assert all(len(v) in (3, 4) and v[2] / v[0] == pytest.approx(10, rel=0.1) for v in lrs.values())
-    assert all(v[3] / v[0] == pytest.approx(30, rel=0.1) for v in lrs.values() if len(v) == 4)
+    # anchor x 1, 3, 10, then half-decade points beyond the edge (x 30, x 100) while the pick is at the edge
+    for v in lrs.values():
+        assert len(v) >= 3 and [x / v[0] for x in v] == pytest.approx([1, 3, 10, 30, 100][:len(v)], rel=0.1)
     ablations = load_plan("configs/leaderboard_ablations.yaml")
     listed = {c for e in ablations.entries for c in e.configs[1:]}
     papers = {f"configs/ablations/{p.name}" for p in (ROOT / "configs" / "ablations").glob("*.yaml")

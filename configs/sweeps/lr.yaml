@@ -4,7 +4,8 @@
 # The grid is anchored at the paper's lr scaled to our batch by the square-root rule for Adam-type optimisers
 # (lr x sqrt(batch / paper batch); Malladi et al. 2022, "On the SDEs and scaling rules for adaptive gradient
 # algorithms"): anchor x 1, 3 and 10, since a budget of 10 000 samples is about 1/1000 of a paper's 100 epochs;
-# a family whose pick is at the grid's edge gets one more point beyond it (x 30 or x 1/3).
+# a family whose pick is at the grid's edge gets one more point beyond it (x 30 or x 1/3), and again while the pick
+# stays at the edge (x 100, ...).
 # A family's pick goes into the protocol's lr (configs/protocols/curated_train.yaml, by model class; the zoo configs keep
 # their demo lr); LTF follows TransFuser, DiffusionDrive-extra DiffusionDrive and MAP-only MAP-World (the same
 # optimiser on the same backbone).
@@ -19,6 +20,7 @@ entries:
   - {name: ego_mlp_lr_3.0e-04, config: zoo/ego_mlp.yaml, set: {model.init_args.lr: 3.0e-04}}
   - {name: ego_mlp_lr_1.0e-03, config: zoo/ego_mlp.yaml, set: {model.init_args.lr: 1.0e-03}}
   - {name: ego_mlp_lr_3.0e-03, config: zoo/ego_mlp.yaml, set: {model.init_args.lr: 3.0e-03}}  # x 30: protocol 3 picked x 10, the grid's edge
+  - {name: ego_mlp_lr_1.0e-02, config: zoo/ego_mlp.yaml, set: {model.init_args.lr: 1.0e-02}}  # x 100: x 30 was still the edge
   # transfuser: paper lr 0.0001 at batch 64, ours batch 8: anchor 3.54e-05
   - {name: transfuser_lr_3.5e-05, config: zoo/transfuser.yaml, set: {model.init_args.lr: 3.5e-05}}
   - {name: transfuser_lr_1.1e-04, config: zoo/transfuser.yaml, set: {model.init_args.lr: 1.1e-04}}
