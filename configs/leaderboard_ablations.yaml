@@ -14,14 +14,13 @@ entries:
   - {name: masktoken_3_nomask_pi_k4, config: [zoo/map_world.yaml, configs/ablations/masktoken_3_nomask_pi_k4.yaml], table: tab:masktoken}
   - {name: masktoken_4_mask_pi_k4, config: [zoo/map_world.yaml, configs/ablations/masktoken_4_mask_pi_k4.yaml], table: tab:masktoken}
   - {name: masktoken_5_mask_pi_k8, config: [zoo/map_world.yaml, configs/ablations/masktoken_5_mask_pi_k8.yaml], table: tab:masktoken}
-  - {name: masktoken_6_mask_pi_k10, config: [zoo/map_world.yaml, configs/ablations/masktoken_6_mask_pi_k10.yaml], table: tab:masktoken}
+  - {name: masktoken_6_mask_pi_k10, config: [zoo/map_world.yaml, configs/ablations/masktoken_6_mask_pi_k10.yaml], table: [tab:masktoken, tab:decoder]}
   - {name: mode_map_only_k4, config: [zoo/map_world.yaml, configs/ablations/mode_map_only_k4.yaml], table: tab:mode}
   - name: diffusiondrive
     config: zoo/diffusiondrive.yaml
     prepare: [[anchors, --k, "20", --dims, xy]]
     table: tab:mode
   - {name: diffusiondrive_extra, config: zoo/diffusiondrive_extra.yaml, table: tab:mode}
-  - {name: decoder_2_layers, config: [zoo/map_world.yaml, configs/ablations/decoder_2_layers.yaml], table: tab:decoder}
   - {name: ts_4s_k8, config: [zoo/map_world.yaml, configs/ablations/ts_4s_k8.yaml], table: tab:ts}
   - {name: ts_2s_4s_k8, config: [zoo/map_world.yaml, configs/ablations/ts_2s_4s_k8.yaml], table: tab:ts}
   - {name: noise_0, config: [zoo/map_world.yaml, configs/ablations/noise_0.yaml], table: tab:noise}
