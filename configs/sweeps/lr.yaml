@@ -26,6 +26,7 @@ entries:
   - {name: transfuser_lr_1.1e-04, config: zoo/transfuser.yaml, set: {model.init_args.lr: 1.1e-04}}
   - {name: transfuser_lr_3.5e-04, config: zoo/transfuser.yaml, set: {model.init_args.lr: 3.5e-04}}
   - {name: transfuser_lr_1.1e-03, config: zoo/transfuser.yaml, set: {model.init_args.lr: 1.1e-03}}  # x 30: protocol 3 picked x 10, the grid's edge
+  - {name: transfuser_lr_3.5e-03, config: zoo/transfuser.yaml, set: {model.init_args.lr: 3.5e-03}}  # x 100: x 30 was still the edge
   # law: paper lr 0.0001 at batch 64, ours batch 8: anchor 3.54e-05
   - {name: law_lr_3.5e-05, config: zoo/law.yaml, set: {model.init_args.lr: 3.5e-05}}
   - {name: law_lr_1.1e-04, config: zoo/law.yaml, set: {model.init_args.lr: 1.1e-04}}
