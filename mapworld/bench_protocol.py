@@ -115,7 +115,8 @@ def projected_seconds(cost: dict, protocol, tested_scenes: int, commands: int, t
 def bench_protocol(plans: list[str], seeds: list[int | None] | None = None, steps: int = 10, scenes: int = 32,
                    only: list[str] | None = None) -> dict:
     """Measure every entry of the leaderboard ``plans`` (``only``: just these entries) and project each
-    plan's total on this machine; ``seeds``: seeds per entry for each plan (None: the plan's own)."""
+    plan's total on this machine; ``seeds``: seeds per learned entry for each plan (None: the plan's own; an
+    entry with nothing to train runs once, as in the leaderboard)."""
     from .leaderboard import files_hash, load_plan, machine_name, trains, write_generated_layers
     from .lightning_cli import data_from_configs
     from .protocol import cache_folder
@@ -148,6 +149,7 @@ def bench_protocol(plans: list[str], seeds: list[int | None] | None = None, step
                 run = projected_seconds(cost, plan.protocol, tests * size(data.splits["test"]) + also,
                                         tests + len(plan.also_test) + (1 if trainable else 0), trainable)
                 n = len(plan.seeds_of(entry)) if seeds is None or seeds[p] is None else seeds[p]
+                n = n if trainable else 1  # the leaderboard runs a planner with nothing to train once
                 # the caches of a data configuration: built once for every entry and seed that reads them
                 cache_s = 0.0
                 scored = cache_folder(plan.protocol, data.source.cache_spec(data.splits["val"]))

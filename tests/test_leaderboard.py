@@ -599,10 +599,10 @@ def test_bench_protocol_measures_every_entry_and_projects_the_plan(protocol_plan
                             only=["ego_mlp", "constant_velocity"])
     rows = report["plans"][str(protocol_plan / "leaderboard.yaml")]["entries"]
     ego, cv = rows["ego_mlp"], rows["constant_velocity"]
-    for row in (ego, cv):
-        assert row["seeds"] == 3 and row["load_ms"] > 0 and row["test_score_ms"] > 0 and row["startup_s"] > 0
+    for row, seeds in ((ego, 3), (cv, 1)):  # a reference planner runs once, whatever the seeds
+        assert row["seeds"] == seeds and row["load_ms"] > 0 and row["test_score_ms"] > 0 and row["startup_s"] > 0
         assert row["run_total_s"] == pytest.approx(sum(row["run_s"].values()), abs=0.2)
-        assert row["total_s"] == pytest.approx(3 * row["run_total_s"] + row["caches_s"], abs=0.5)
+        assert row["total_s"] == pytest.approx(seeds * row["run_total_s"] + row["caches_s"], abs=0.5)
     # the ego MLP trains: one epoch of the protocol's samples at the measured rate, 2 validations of 4 scenes
     assert ego["run_s"]["train"] == pytest.approx(plan.protocol.train_samples / ego["train_samples_per_s"], abs=0.1)
     assert set(cv["run_s"]) == {"startup", "test"} and cv["cache_ms_per_sample"]["train"] is None
