@@ -9,7 +9,9 @@ from caches, as the runs read theirs):
 - per scored scene, through the same metric suites the runs use: ``load_ms`` (cached sample and collate),
   ``plan_ms``, ``earlier_ms`` (the plan on the frame 0.5 s earlier, test only), ``val_score_ms`` (PDMS)
   and ``test_score_ms`` (PDMS, EPDMS with PDM-Closed, open loop, multi-modal);
-- ``startup_s``: building the command's model and data (once per command).
+- ``startup_s``: building the command's model and data (once per command);
+- ``prepare_ms_per_sample``: the entry's prepare commands (anchors, anchor scores) per training sample, counted
+  once per training split with the caches.
 
 A run's projected seconds are then ``startup x commands + epochs x train_samples / train rate + evaluations x
 val_scenes x (load + plan + val score) + tests x test scenes x (load + plan + earlier + test score)``, with
@@ -20,7 +22,9 @@ and seed that share it.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -41,10 +45,27 @@ def _source_layer(world: dict, caches: dict) -> dict:
     return {"data": {"init_args": {"source": {"init_args": {"world": world, "cache": caches}}}}}
 
 
+@contextlib.contextmanager
+def _data_cache(directory: Path):
+    """``$MAPWORLD_CACHE`` set to ``directory`` meanwhile: the files an entry's prepare commands write (anchors,
+    anchor scores) go there, and its model reads them from there."""
+    saved = os.environ.get("MAPWORLD_CACHE")
+    os.environ["MAPWORLD_CACHE"] = str(directory)
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop("MAPWORLD_CACHE", None)
+        else:
+            os.environ["MAPWORLD_CACHE"] = saved
+
+
 def measure_run(layers: list[str], protocol, workdir: Path, steps: int = 10, scenes: int = 32,
-                trainable: bool = True) -> dict:
+                trainable: bool = True, prepare=()) -> dict:
     """The per-part costs of one entry (the module docstring), on ``scenes`` validation scenes and
-    ``WARMUP_STEPS + steps`` training batches read from caches written under ``workdir``."""
+    ``WARMUP_STEPS + steps`` training batches read from caches written under ``workdir``; ``prepare``: the
+    entry's prepare commands, run on those training batches' scenes and timed per training sample (their files
+    and everything that reads them in ``workdir``)."""
     from .data.contract import collate
     from .lightning_cli import data_from_configs, lightning_cli
     from .metrics.suite import MetricSuite
@@ -68,6 +89,13 @@ def measure_run(layers: list[str], protocol, workdir: Path, steps: int = 10, sce
         fresh = build_caches(one)
         built[split] = (time.perf_counter() - t0) * 1000 / one.source.world.size(split) if fresh else None
     out = {"batch_size": batch, "cache_ms_per_sample": {"train": built.get(splits["train"]), "scored": built[splits["val"]]}}
+    if prepare:
+        from .cli import main
+
+        t0 = time.perf_counter()
+        for command in prepare:
+            main([*command, *(a for c in layers for a in ("--data", c))])
+        out["prepare_ms_per_sample"] = round((time.perf_counter() - t0) * 1000 / small.source.world.size(splits["train"]), 2)
     if trainable:
         from .bench import bench_train
 
@@ -123,7 +151,7 @@ def bench_protocol(plans: list[str], seeds: list[int | None] | None = None, step
 
     measured: dict[str, dict] = {}
     report = {"benchmark": "protocol", "machine": machine_name(), "steps": steps, "scenes": scenes, "plans": {}}
-    caches_counted: set[Path] = set()
+    caches_counted: set = set()  # cache folders, and (training folder, prepare commands)
     total = 0.0
     with tempfile.TemporaryDirectory(prefix="mapworld-bench-protocol-") as tmp:
         for p, path in enumerate(plans):
@@ -140,7 +168,9 @@ def bench_protocol(plans: list[str], seeds: list[int | None] | None = None, step
                 if digest not in measured:
                     work = Path(tmp) / f"entry_{len(measured)}"
                     work.mkdir()
-                    measured[digest] = measure_run(layers, plan.protocol, work, steps, scenes, trainable)
+                    with _data_cache(work / "data_cache"):
+                        measured[digest] = measure_run(layers, plan.protocol, work, steps, scenes, trainable,
+                                                       entry.prepare)
                 cost = measured[digest]
                 data = data_from_configs(layers)
                 size = data.source.world.size
@@ -161,6 +191,9 @@ def bench_protocol(plans: list[str], seeds: list[int | None] | None = None, step
                 if trainable and train not in caches_counted:
                     caches_counted.add(train)
                     cache_s += (cost["cache_ms_per_sample"]["train"] or 0) * plan.protocol.train_samples / 1000
+                if entry.prepare and (train, entry.prepare) not in caches_counted:  # its files: once per training split
+                    caches_counted.add((train, entry.prepare))
+                    cache_s += cost["prepare_ms_per_sample"] * plan.protocol.train_samples / 1000
                 per_run = sum(run.values())
                 rows[entry.name] = {**cost, "run_s": run, "run_total_s": round(per_run, 1), "seeds": n,
                                     "caches_s": round(cache_s, 1), "total_s": round(per_run * n + cache_s, 1)}

@@ -606,8 +606,10 @@ def test_bench_protocol_measures_every_entry_and_projects_the_plan(protocol_plan
     # the ego MLP trains: one epoch of the protocol's samples at the measured rate, 2 validations of 4 scenes
     assert ego["run_s"]["train"] == pytest.approx(plan.protocol.train_samples / ego["train_samples_per_s"], abs=0.1)
     assert set(cv["run_s"]) == {"startup", "test"} and cv["cache_ms_per_sample"]["train"] is None
-    # neither reads sensors: the constant-velocity runs score from the caches the ego MLP's data built
-    assert ego["caches_s"] > 0 and cv["caches_s"] == 0
+    # neither reads sensors: the constant-velocity runs score from the caches the ego MLP's data built; the ego
+    # MLP's prepare command (anchors) ran on the small copy and counts once, with its caches
+    assert ego["prepare_ms_per_sample"] > 0 and "prepare_ms_per_sample" not in cv
+    assert ego["caches_s"] >= ego["prepare_ms_per_sample"] * plan.protocol.train_samples / 1000 and cv["caches_s"] == 0
     assert report["total_h"] == pytest.approx((ego["total_s"] + cv["total_s"]) / 3600, abs=0.01)
     assert not (protocol_plan / "results").exists()  # measured on copies, nothing of the plan's results written
 

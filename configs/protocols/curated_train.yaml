@@ -14,12 +14,10 @@ warmup_fraction: 0.03       # linear warm-up over 3 % of the steps (3 of 100 epo
 lr_schedule: cosine         # ... then cosine to 0 at the end of the budget
 cache: [train]              # training reads a feature cache built once per data configuration
 cache_root: results/cache
-# The lr of each family (docs/leaderboard.md, "Learning rates"): for now protocol 2's picks
-# (results/protocol_2/lr_sweep). Protocol 3's own sweep (results/lr_sweep) picked the top of the grid for both
-# families (ego MLP 1e-3: 0.636, TransFuser 3.5e-4: 0.692), so their points beyond the edge run before any
-# protocol-3 leaderboard run, and the picks replace these. A learned entry whose class is not listed is
-# refused until its family is swept (configs/sweeps/lr.yaml).
+# The lr of each family (docs/leaderboard.md, "Learning rates"): protocol 3's sweep (results/lr_sweep; val PDMS
+# on 512 val_curated scenes after 2 500 training samples). A learned entry whose class is not listed is refused
+# until its family is swept (configs/sweeps/lr.yaml).
 lr:
-  EgoStatusMLP: 3.0e-4      # protocol 2's sweep: 1e-4 0.582, 3e-4 0.599, 1e-3 0.411 (val PDMS, 512 val_curated scenes)
-  TransFuser: 1.1e-4        # protocol 2's sweep: 3.5e-5 0.600, 1.1e-4 0.733, 3.5e-4 0.569
-  LatentTransFuser: 1.1e-4  # TransFuser's (the same backbone and optimiser)
+  EgoStatusMLP: 3.0e-3      # 1e-4 0.586, 3e-4 0.559, 1e-3 0.636, 3e-3 0.689, 1e-2 0.494
+  TransFuser: 1.1e-3        # 3.5e-5 0.580, 1.1e-4 0.639, 3.5e-4 0.692, 1.1e-3 0.711, 3.5e-3 0.578
+  LatentTransFuser: 1.1e-3  # TransFuser's (the same backbone and optimiser)
