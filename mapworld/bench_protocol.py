@@ -64,8 +64,7 @@ def measure_run(layers: list[str], protocol, workdir: Path, steps: int = 10, sce
                 trainable: bool = True, prepare=()) -> dict:
     """The per-part costs of one entry (the module docstring), on ``scenes`` validation scenes and
     ``WARMUP_STEPS + steps`` training batches read from caches written under ``workdir``; ``prepare``: the
-    entry's prepare commands, run on those training batches' scenes and timed per training sample (their files
-    and everything that reads them in ``workdir``)."""
+    entry's prepare commands, run on those training batches' scenes and timed per training sample."""
     from .data.contract import collate
     from .lightning_cli import data_from_configs, lightning_cli
     from .metrics.suite import MetricSuite
@@ -104,6 +103,8 @@ def measure_run(layers: list[str], protocol, workdir: Path, steps: int = 10, sce
     cli = lightning_cli([a for c in layers for a in ("--config", c)], run=False)
     out["startup_s"] = round(time.perf_counter() - t0, 2)
     model, dataset = cli.model.eval(), cli.datamodule.dataset("val")
+    if hasattr(model, "anchor_set"):  # the prepared anchors (a test reads them from its checkpoint)
+        model.anchor_set.for_timing(cli.datamodule)
     suites = {"val": MetricSuite(epdms=False), "test": MetricSuite()}
     clock = dict.fromkeys(("load_ms", "plan_ms", "earlier_ms", "val_score_ms", "test_score_ms"), 0.0)
 
@@ -168,7 +169,7 @@ def bench_protocol(plans: list[str], seeds: list[int | None] | None = None, step
                 if digest not in measured:
                     work = Path(tmp) / f"entry_{len(measured)}"
                     work.mkdir()
-                    with _data_cache(work / "data_cache"):
+                    with _data_cache(Path(tmp) / "data_cache"):  # shared, as ~/.cache/mapworld is by the runs
                         measured[digest] = measure_run(layers, plan.protocol, work, steps, scenes, trainable,
                                                        entry.prepare)
                 cost = measured[digest]

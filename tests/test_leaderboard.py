@@ -591,14 +591,23 @@ def test_a_protocol_of_several_epochs_spreads_its_validations_and_warm_up_over_t
 
 
 @pytest.mark.slow
-def test_bench_protocol_measures_every_entry_and_projects_the_plan(protocol_plan):
+def test_bench_protocol_measures_every_entry_and_projects_the_plan(protocol_plan, monkeypatch):
     from mapworld.bench_protocol import bench_protocol
 
+    # DiffusionDrive plans from the anchors its prepare command writes to the data cache: the small copy's own
+    config = yaml.safe_load((protocol_plan / "leaderboard.yaml").read_text())
+    config["entries"].append({"name": "diffusiondrive", "config": "zoo/diffusiondrive.yaml",
+                              "set": {"data.init_args.batch_size": 4, "model.init_args.num_modes": 4},
+                              "prepare": [["anchors", "--k", "4", "--dims", "xy"]]})
+    (protocol_plan / "leaderboard.yaml").write_text(yaml.safe_dump(config))
+    monkeypatch.setenv("MAPWORLD_CACHE", str(protocol_plan / "user_cache"))
     plan = load_plan(str(protocol_plan / "leaderboard.yaml"))
     report = bench_protocol([str(protocol_plan / "leaderboard.yaml")], seeds=[3], steps=2, scenes=4,
-                            only=["ego_mlp", "constant_velocity"])
+                            only=["ego_mlp", "constant_velocity", "diffusiondrive"])
     rows = report["plans"][str(protocol_plan / "leaderboard.yaml")]["entries"]
-    ego, cv = rows["ego_mlp"], rows["constant_velocity"]
+    ego, cv, dd = rows["ego_mlp"], rows["constant_velocity"], rows["diffusiondrive"]
+    assert dd["prepare_ms_per_sample"] > 0 and dd["plan_ms"] > 0 and dd["train_samples_per_s"] > 0
+    assert not (protocol_plan / "user_cache").exists()  # the user's data cache is not touched
     for row, seeds in ((ego, 3), (cv, 1)):  # a reference planner runs once, whatever the seeds
         assert row["seeds"] == seeds and row["load_ms"] > 0 and row["test_score_ms"] > 0 and row["startup_s"] > 0
         assert row["run_total_s"] == pytest.approx(sum(row["run_s"].values()), abs=0.2)
@@ -610,7 +619,7 @@ def test_bench_protocol_measures_every_entry_and_projects_the_plan(protocol_plan
     # MLP's prepare command (anchors) ran on the small copy and counts once, with its caches
     assert ego["prepare_ms_per_sample"] > 0 and "prepare_ms_per_sample" not in cv
     assert ego["caches_s"] >= ego["prepare_ms_per_sample"] * plan.protocol.train_samples / 1000 and cv["caches_s"] == 0
-    assert report["total_h"] == pytest.approx((ego["total_s"] + cv["total_s"]) / 3600, abs=0.01)
+    assert report["total_h"] == pytest.approx((ego["total_s"] + cv["total_s"] + dd["total_s"]) / 3600, abs=0.01)
     assert not (protocol_plan / "results").exists()  # measured on copies, nothing of the plan's results written
 
 
