@@ -28,7 +28,8 @@ from .data.cache import nest_dotted
 CACHEABLE = ("train",)
 
 
-LATER_FIELDS = {"lr": (), "epochs": 1}  # field -> its default: fields added after the first protocol-2 runs (see identity)
+LATER_FIELDS = {"epochs": 1}  # field -> its default: fields added after the first protocol-2 runs (see identity)
+PER_ENTRY_FIELDS = ("lr",)  # in each run's config hash instead of the protocol's identity
 
 
 class ProtocolError(ValueError):
@@ -66,8 +67,11 @@ class Protocol:
     def identity(self) -> str:
         """sha256 (16 hex digits) of the protocol's fields: what every record of it carries. A field added
         after protocols were first run (:data:`LATER_FIELDS`) counts only when it is set, so the identity
-        of a protocol that does not use it is the one its records already carry."""
-        fields_ = {k: v for k, v in asdict(self).items() if not (k in LATER_FIELDS and v == LATER_FIELDS[k])}
+        of a protocol that does not use it is the one its records already carry. ``lr`` never counts: a
+        family's lr reaches its runs through their generated layer, in their config hash, so adding the
+        pick of a family swept later leaves the finished runs of the others in the protocol."""
+        fields_ = {k: v for k, v in asdict(self).items()
+                   if k not in PER_ENTRY_FIELDS and not (k in LATER_FIELDS and v == LATER_FIELDS[k])}
         return hashlib.sha256(json.dumps(fields_, sort_keys=True).encode()).hexdigest()[:16]
 
     def splits(self) -> dict[str, str]:

@@ -561,8 +561,9 @@ def test_the_protocol_gpu_recipe_resolves_on_the_protocol(monkeypatch, tmp_path)
 
 
 def test_a_protocols_identity_follows_its_values(tmp_path):
-    """Every value counts; ``lr``, added after the first protocol-2 runs, counts only when set, so the records of
-    a protocol without one keep their identity."""
+    """Every value counts but ``lr`` (each run's config hash has its family's, through the generated layer);
+    ``epochs``, added after the first protocol-2 runs, counts only when set, so the records of a protocol of one
+    epoch keep their identity."""
     from mapworld.protocol import load_protocol
 
     spec = yaml.safe_load((ROOT / "configs" / "protocols" / "lr_sweep.yaml").read_text())
@@ -571,7 +572,7 @@ def test_a_protocols_identity_follows_its_values(tmp_path):
                    {"epochs": 2, "evaluations": 2}):
         (tmp_path / "p.yaml").write_text(yaml.safe_dump({**spec, **change}))
         identities.append(load_protocol(tmp_path / "p.yaml").identity())
-    assert identities[0] == identities[1] == identities[2] and len(set(identities)) == 4
+    assert identities[0] == identities[1] == identities[2] == identities[4] and len(set(identities)) == 3
 
 
 def test_a_protocol_of_several_epochs_spreads_its_validations_and_warm_up_over_them(tmp_path):
