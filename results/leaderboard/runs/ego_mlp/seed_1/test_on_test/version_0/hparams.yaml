@@ -1,0 +1,11 @@
+hidden_dim: 512
+lr: 0.003
+human_penalty_filter: true
+max_scored_modes: 6
+bev_images: 4
+weight_decay: 0.0
+lr_schedule: cosine
+warmup_steps: 0
+warmup_epochs: 0.06
+schedule_epochs: null
+_instantiator: lightning.pytorch.cli.instantiate_module
