@@ -150,7 +150,7 @@ def bench_protocol(plans: list[str], seeds: list[int | None] | None = None, step
     from .lightning_cli import data_from_configs
     from .protocol import cache_folder
 
-    measured: dict[str, dict] = {}
+    measured: dict[tuple, dict] = {}
     report = {"benchmark": "protocol", "machine": machine_name(), "steps": steps, "scenes": scenes, "plans": {}}
     caches_counted: set = set()  # cache folders, and (training folder, prepare commands)
     total = 0.0
@@ -165,7 +165,7 @@ def bench_protocol(plans: list[str], seeds: list[int | None] | None = None, step
                 if only and entry.name not in only:
                     continue
                 layers, trainable = plan.layers(entry), trains(plan.own_layers(entry)) and not entry.ckpt
-                digest = files_hash(layers)
+                digest = (files_hash(layers), entry.prepare)  # a measurement times its prepare commands too
                 if digest not in measured:
                     work = Path(tmp) / f"entry_{len(measured)}"
                     work.mkdir()
